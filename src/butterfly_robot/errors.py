@@ -1,0 +1,36 @@
+"""Exceptions raised by the package.
+
+Every error raised on bad input subclasses :class:`ValueError`; every
+numerical failure subclasses :class:`RuntimeError`, so callers can catch the
+standard families without importing this module.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ButterflyError",
+    "ConfigError",
+    "ConvergenceError",
+    "FrameGeometryError",
+    "VHCError",
+]
+
+
+class ButterflyError(Exception):
+    """Base class of every exception raised by ``butterfly_robot``."""
+
+
+class ConfigError(ButterflyError, ValueError):
+    """A parameter or configuration value is missing, of the wrong type or out of range."""
+
+
+class FrameGeometryError(ButterflyError, ValueError):
+    """The frame contour cannot carry the ball (cusp, non-monotone g, delta <= 0, not closed)."""
+
+
+class VHCError(ButterflyError, ValueError):
+    """A virtual holonomic constraint is not admissible (e.g. not one-directional)."""
+
+
+class ConvergenceError(ButterflyError, RuntimeError):
+    """An iterative numerical method did not converge."""

@@ -1,0 +1,114 @@
+"""Physical parameters of the robot (SI units), with the thesis' Table 4.1 defaults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from butterfly_robot.errors import ConfigError
+from butterfly_robot.model.shapes import Butterfly, Shape
+
+__all__ = ["BallParameters", "RobotParameters", "thin_shell_inertia"]
+
+
+def thin_shell_inertia(mass: float, radius: float) -> float:
+    """Moment of inertia of a thin spherical shell, ``2/3 m R_b^2`` (kg m^2)."""
+    return 2.0 / 3.0 * mass * radius**2
+
+
+def _check_positive(key: str, value: object, unit: str) -> float:
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ConfigError(f"`{key}` must be a number ({unit}), got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ConfigError(f"`{key}` must be finite and > 0 ({unit}), got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class BallParameters:
+    """The hollow ball.
+
+    Parameters
+    ----------
+    mass : float
+        m (kg).
+    radius : float
+        R_b (m).
+    half_gap : float
+        r_f, half the distance between the plates (m); must be smaller than ``radius``.
+    inertia : float
+        J_b about the centre (kg m^2).
+    inertia_from_shell : bool
+        True when ``inertia`` was computed as a thin shell because it was not given.
+    """
+
+    mass: float = 3.0e-3
+    radius: float = 16.55e-3
+    half_gap: float = 12.5e-3
+    inertia: float = 5.48e-7
+    inertia_from_shell: bool = False
+
+    def __post_init__(self) -> None:
+        _check_positive("ball.mass", self.mass, "kg")
+        _check_positive("ball.radius", self.radius, "m")
+        _check_positive("ball.half_gap", self.half_gap, "m")
+        _check_positive("ball.inertia", self.inertia, "kg m^2")
+        if self.half_gap >= self.radius:
+            raise ConfigError(
+                f"`ball.radius` = {self.radius!r} m must be larger than `ball.half_gap` = "
+                f"{self.half_gap!r} m, otherwise the ball falls through the plates"
+            )
+
+    @property
+    def rolling_radius(self) -> float:
+        """Effective rolling radius ``R = sqrt(R_b^2 - r_f^2)`` (m)."""
+        return math.sqrt(self.radius**2 - self.half_gap**2)
+
+
+@dataclass(frozen=True)
+class RobotParameters:
+    """Everything physical: ball, frame inertia and contour, gravity.
+
+    Parameters
+    ----------
+    ball : BallParameters
+    frame_inertia : float
+        J_f of the frame about its axle (kg m^2).
+    shape : Shape
+        The frame contour.
+    gravity : float
+        g (m s^-2), acting along -y of the world.
+    """
+
+    ball: BallParameters = field(default_factory=BallParameters)
+    frame_inertia: float = 1.581e-3
+    shape: Shape = field(default_factory=Butterfly)
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        _check_positive("frame.inertia", self.frame_inertia, "kg m^2")
+        _check_positive("environment.gravity", self.gravity, "m s^-2")
+        if not isinstance(self.ball, BallParameters):
+            raise ConfigError(f"`ball` must be a BallParameters, got {type(self.ball).__name__}")
+
+    @property
+    def rolling_radius(self) -> float:
+        """Effective rolling radius R (m)."""
+        return self.ball.rolling_radius
+
+    def perturbed(
+        self,
+        *,
+        ball_mass: float = 0.0,
+        frame_inertia: float = 0.0,
+        ball_radius: float = 0.0,
+    ) -> RobotParameters:
+        """Copy with relative perturbations (``0.05`` means +5 %), e.g. for model mismatch."""
+        ball = replace(
+            self.ball,
+            mass=self.ball.mass * (1 + ball_mass),
+            radius=self.ball.radius * (1 + ball_radius),
+            inertia=self.ball.inertia * (1 + ball_mass) * (1 + ball_radius) ** 2,
+        )
+        return replace(self, ball=ball, frame_inertia=self.frame_inertia * (1 + frame_inertia))
