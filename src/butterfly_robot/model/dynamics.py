@@ -215,9 +215,7 @@ class Dynamics:
         s = self.sym
         xi, u = s.xi, s.u
         self.f_xi_dot = ca.Function("xi_dot", [xi, u], [s.xi_dot()])
-        self.f_matrices = ca.Function(
-            "matrices", [xi], [s.mass, s.coriolis, s.gravity, s.dmass]
-        )
+        self.f_matrices = ca.Function("matrices", [xi], [s.mass, s.coriolis, s.gravity, s.dmass])
         self.f_outputs = ca.Function(
             "outputs",
             [xi, u],

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 from functools import cached_property
 
-from butterfly_robot.config import RobotConfig, load_config
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.model.geometry import Geometry
 from butterfly_robot.model.parameters import RobotParameters
@@ -36,11 +35,10 @@ class Robot:
     @classmethod
     def from_config(cls, path: str | os.PathLike[str] | None = None) -> Robot:
         """Robot from a TOML configuration file (``None``: the defaults)."""
-        return cls(load_config(path).params)
+        # Imported here because the config module builds on the model package.
+        from butterfly_robot.config import load_config
 
-    @classmethod
-    def from_robot_config(cls, config: RobotConfig) -> Robot:
-        return cls(config.params)
+        return cls(load_config(path).params)
 
     @cached_property
     def dynamics(self) -> Dynamics:

@@ -34,7 +34,10 @@ __all__ = [
 class Shape(Protocol):
     """Protocol of a frame contour ``delta(phi)`` (m) in the package's polar convention."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """A label used in summaries."""
+        ...
 
     def delta(self, phi: Any) -> Any:
         """Radius of the contour (m) at polar angle ``phi`` (rad); CasADi-differentiable."""
@@ -144,11 +147,7 @@ class FourierShape:
                 f"`frame.coefficients` must be a non-empty list of numbers, got {coeffs!r}"
             )
         for i, c in enumerate(coeffs):
-            if (
-                not isinstance(c, int | float)
-                or isinstance(c, bool)
-                or not math.isfinite(float(c))
-            ):
+            if not isinstance(c, int | float) or isinstance(c, bool) or not math.isfinite(float(c)):
                 raise ConfigError(f"`frame.coefficients[{i}]` must be a finite number, got {c!r}")
         object.__setattr__(self, "coefficients", tuple(float(c) for c in coeffs))
         _positive("frame.coefficients[0]", self.coefficients[0])
@@ -225,8 +224,7 @@ def shape_from_config(table: dict[str, Any]) -> Shape:
     extra = sorted(set(table) - set(allowed) - {"shape"})
     if extra:
         raise ConfigError(
-            f"`frame.{extra[0]}` is not a key of shape {kind!r}; allowed keys: "
-            f"{', '.join(allowed)}"
+            f"`frame.{extra[0]}` is not a key of shape {kind!r}; allowed keys: {', '.join(allowed)}"
         )
     kwargs = {k: table[k] for k in allowed if k in table}
     if kind == "butterfly":

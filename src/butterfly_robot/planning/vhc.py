@@ -35,7 +35,10 @@ PERIODICITY_TOL = 1e-10
 class VHC(Protocol):
     """Protocol of a VHC: ``theta(varphi)`` is the constrained frame angle (rad)."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """A label used in summaries."""
+        ...
 
     def theta(self, varphi: Any) -> Any: ...
 

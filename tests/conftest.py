@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from butterfly_robot import Robot
+
+
+@pytest.fixture(scope="session")
+def robot() -> Robot:
+    """The thesis' default robot (butterfly frame)."""
+    return Robot()
+
+
+def integrate_free(robot: Robot, x0, t_end: float, rtol: float = 1e-12):
+    """Integrate the zero-torque model in the internal coordinates with DOP853."""
+    from scipy.integrate import solve_ivp
+
+    d = robot.dynamics
+    xi0 = d.to_internal(np.asarray(x0, dtype=float))
+    sol = solve_ivp(
+        lambda t, y: np.asarray(d.f_xi_dot(y, 0.0)).ravel(),
+        (0.0, t_end),
+        xi0,
+        method="DOP853",
+        rtol=rtol,
+        atol=rtol,
+        dense_output=True,
+    )
+    assert sol.success, sol.message
+    return sol

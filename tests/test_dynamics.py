@@ -1,0 +1,109 @@
+"""Dynamics: energy conservation, passivity structure, circle closed form, forces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import integrate_free
+
+from butterfly_robot import Butterfly, Circle, CircleModel, Ellipse, Robot, RobotParameters
+
+SHAPES = [Butterfly(), Ellipse(), Circle(0.1)]
+STARTS = [
+    [0.0, 0.3, 0.0, 0.0],
+    [0.2, -1.0, 1.5, 3.0],
+    [-0.5, 2.5, -2.0, -6.0],
+]
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+@pytest.mark.parametrize("x0", STARTS)
+def test_energy_conserved_without_torque(shape, x0):
+    robot = Robot(RobotParameters(shape=shape))
+    sol = integrate_free(robot, x0, 20.0)
+    x = robot.dynamics.to_public(sol.y.T)
+    e = robot.dynamics.energy(x)
+    scale = np.max(np.abs(e))
+    assert np.max(np.abs(e - e[0])) / scale <= 1e-9
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+def test_dM_dt_minus_2C_is_skew_symmetric(shape):
+    d = Robot(RobotParameters(shape=shape)).dynamics
+    x = np.random.default_rng(7).normal(scale=3.0, size=(200, 4))
+    m_dot = d.mass_matrix_derivative(x) * x[:, 3, None, None]
+    s = m_dot - 2 * d.coriolis_matrix(x)
+    scale = np.max(np.abs(m_dot))
+    assert np.max(np.abs(s + s.transpose(0, 2, 1))) <= 1e-13 * scale
+
+
+def test_mass_matrix_positive_definite(robot):
+    x = np.random.default_rng(3).normal(scale=3.0, size=(500, 4))
+    assert np.all(np.linalg.eigvalsh(robot.dynamics.mass_matrix(x)) > 0)
+
+
+def test_general_model_equals_circle_closed_form():
+    params = RobotParameters(shape=Circle(0.1))
+    general = Robot(params).dynamics
+    closed = CircleModel(params)
+    x = np.random.default_rng(11).normal(scale=3.0, size=(100, 4))
+    m_ref = closed.mass_matrix(x)
+    np.testing.assert_allclose(
+        general.mass_matrix(x), m_ref, rtol=1e-12, atol=1e-12 * np.abs(m_ref).max()
+    )
+    np.testing.assert_allclose(general.coriolis_matrix(x), 0.0, atol=1e-12 * np.abs(m_ref).max())
+    g_ref = closed.gravity_vector(x)
+    np.testing.assert_allclose(
+        general.gravity_vector(x), g_ref, rtol=1e-12, atol=1e-12 * np.abs(g_ref).max()
+    )
+
+
+def test_energy_balance_with_torque(robot):
+    """dE/dt = u theta_dot: the torque's power is the only source of energy."""
+    d = robot.dynamics
+    x = np.random.default_rng(5).normal(size=(50, 4))
+    u = np.random.default_rng(6).normal(scale=0.05, size=50)
+    h = 1e-6
+    xdot = d.state_derivative(x, u)
+    de = (d.energy(x + h * xdot) - d.energy(x - h * xdot)) / (2 * h)
+    np.testing.assert_allclose(de, u * x[:, 2], rtol=1e-6, atol=1e-9)
+
+
+def test_friction_force_drives_ball_spin(robot):
+    """F_s = J_b d(omega_b)/dt / R along a simulated trajectory (the ball's rotation law)."""
+    sol = integrate_free(robot, [0.0, 0.4, 0.0, 2.0], 2.0)
+    d = robot.dynamics
+    t = np.linspace(0.1, 1.9, 37)
+    h = 1e-5
+    spin = [d.ball_spin(d.to_public(sol.sol(t + k * h).T)) for k in (-1, 1)]
+    spin_rate = (spin[1] - spin[0]) / (2 * h)
+    _, fs = d.constraint_forces(d.to_public(sol.sol(t).T), 0.0)
+    expected = robot.params.ball.inertia * spin_rate / robot.params.rolling_radius
+    np.testing.assert_allclose(fs, expected, rtol=1e-6, atol=1e-9)
+
+
+def test_normal_force_of_ball_resting_on_top_of_circle():
+    """Ball at rest on top of a fixed circle: F_n = m g, F_s = 0 (statics)."""
+    robot = Robot(RobotParameters(shape=Circle(0.1)))
+    fn, fs = robot.dynamics.constraint_forces([0.0, 0.0, 0.0, 0.0], 0.0)
+    m, g = robot.params.ball.mass, robot.params.gravity
+    assert fn == pytest.approx(m * g, rel=1e-12)
+    assert abs(fs) < 1e-15
+
+
+def test_centripetal_term_in_normal_force():
+    """Thesis error 3: the centripetal term of the frame rotation.
+
+    Ball at the top of a circle, frame spinning at w, ball at rest relative to the frame
+    (varphi_dot = 0). The normal component of the ball's acceleration is the centripetal
+    -w^2 R_d whatever the angular accelerations (they act along the tangent), so
+    F_n = m (g - w^2 R_d). Dropping the term would give F_n = m g.
+    """
+    params = RobotParameters(shape=Circle(0.1))
+    d = Robot(params).dynamics
+    w = 3.0
+    m, g = params.ball.mass, params.gravity
+    r_d = 0.1 + params.rolling_radius
+    for u in (0.0, 0.05, -0.05):
+        fn, _ = d.constraint_forces([0.0, 0.0, w, 0.0], u)
+        assert fn == pytest.approx(m * (g - w**2 * r_d), rel=1e-12)

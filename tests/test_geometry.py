@@ -1,0 +1,145 @@
+"""Geometry of the ball-centre curve: closed forms, symmetries, inversion, validity."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from butterfly_robot import (
+    Butterfly,
+    Circle,
+    CustomShape,
+    Ellipse,
+    FourierShape,
+    FrameGeometryError,
+    Geometry,
+)
+
+R = math.sqrt(16.55e-3**2 - 12.5e-3**2)
+PHI = np.linspace(-7.0, 7.0, 1201)
+
+
+def test_circle_closed_form():
+    rf = 0.1
+    geo = Geometry(Circle(rf), R)
+    np.testing.assert_allclose(geo.g(PHI), PHI, atol=1e-14)
+    np.testing.assert_allclose(geo.curvature(PHI), 1 / rf, rtol=1e-12)
+    # Ball path curvature 1/(R_f + R) pointing to the centre (the thesis has 1/(R_f - R)).
+    k = geo.path_curvature(PHI)
+    centre_dir = -geo.ball_centre(PHI) / np.linalg.norm(geo.ball_centre(PHI), axis=-1)[:, None]
+    np.testing.assert_allclose(k, centre_dir / (rf + R), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(geo.s_prime(PHI), rf + R, rtol=1e-12)
+
+
+def test_normal_points_away_from_convex_frame():
+    geo = Geometry(Ellipse(), R)
+    phi = np.linspace(0, 2 * np.pi, 50)
+    outward = np.einsum("ij,ij->i", geo.normal(phi), geo.contour(phi))
+    assert np.all(outward > 0)
+    np.testing.assert_allclose(
+        np.einsum("ij,ij->i", geo.normal(phi), geo.tangent(phi)), 0, atol=1e-15
+    )
+
+
+def test_ball_centre_is_at_distance_R_from_contour_along_normal():
+    geo = Geometry(Butterfly(), R)
+    d = geo.ball_centre(PHI) - geo.contour(PHI)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=-1), R, rtol=1e-13)
+    # The polar angle of rho is g(phi) (independent route: atan2 of the vector).
+    rho = geo.ball_centre(PHI)
+    ang = np.arctan2(rho[:, 0], rho[:, 1])
+    np.testing.assert_allclose(np.angle(np.exp(1j * (ang - geo.g(PHI)))), 0, atol=1e-13)
+
+
+def test_g_tends_to_phi_as_R_vanishes():
+    errs = [np.max(np.abs(Geometry(Butterfly(), r).g(PHI) - PHI)) for r in (1e-2, 1e-3, 1e-4)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 2e-3
+    # First order in R: halving-by-ten of R divides the error by about ten.
+    assert 8 < errs[1] / errs[2] < 12
+
+
+def test_butterfly_symmetries():
+    geo = Geometry(Butterfly(), R)
+    np.testing.assert_allclose(geo.g(-PHI), -geo.g(PHI), atol=1e-13)
+    np.testing.assert_allclose(geo.g(PHI + np.pi), geo.g(PHI) + np.pi, atol=1e-12)
+    np.testing.assert_allclose(geo.g(PHI + 2 * np.pi), geo.g(PHI) + 2 * np.pi, atol=1e-12)
+    assert geo.symmetry_period == pytest.approx(np.pi)
+
+
+def test_inverse_to_machine_precision_over_many_revolutions():
+    geo = Geometry(Butterfly(), R)
+    phi = np.linspace(-1000.0, 1000.0, 40001)
+    back = geo.phi_from_varphi(geo.g(phi))
+    assert np.max(np.abs(back - phi)) < 1e-12
+
+
+def test_arc_length_rate_matches_finite_difference_of_position():
+    geo = Geometry(Butterfly(), R)
+    phi = np.linspace(0.1, 6.0, 40)
+    h = 1e-6
+    drho = (geo.ball_centre(phi + h) - geo.ball_centre(phi - h)) / (2 * h)
+    dvarphi = (geo.g(phi + h) - geo.g(phi - h)) / (2 * h)
+    np.testing.assert_allclose(np.linalg.norm(drho, axis=-1) / dvarphi, geo.s_prime(phi), rtol=1e-7)
+
+
+def test_assumption_error_grows_with_ball_size():
+    small = Geometry(Butterfly(), 0.002).compare_with_assumption()
+    large = Geometry(Butterfly(), 0.02).compare_with_assumption()
+    assert large.max_angle_difference_rad > 5 * small.max_angle_difference_rad
+    assert large.max_position_difference_m > small.max_position_difference_m
+    circle = Geometry(Circle(0.1), 0.02).compare_with_assumption()
+    assert circle.max_angle_difference_rad < 1e-14
+    assert circle.max_position_difference_m < 1e-15
+
+
+def test_fourier_shape_equals_butterfly():
+    a, b = 0.1095, 0.0405
+    g1 = Geometry(Butterfly(a, b), R)
+    g2 = Geometry(FourierShape((a, -b)), R)
+    np.testing.assert_allclose(g1.g(PHI), g2.g(PHI), atol=1e-15)
+
+
+def test_custom_shape_through_casadi():
+    geo = Geometry(CustomShape(lambda p: 0.1 + 0.01 * ca.cos(2 * p) ** 2, name="egg"), R)
+    assert geo.summary().shape == "egg"
+
+
+def test_rejects_cusp_with_location():
+    # Deep waist: concave radius of curvature at the top is well below R = 0.03 m.
+    with pytest.raises(FrameGeometryError, match=r"cusp: at phi = 0\.000 deg"):
+        Geometry(Butterfly(0.1095, 0.06), 0.03)
+
+
+def test_rejects_nonpositive_delta():
+    with pytest.raises(FrameGeometryError, match="delta\\(phi\\) must be > 0"):
+        Geometry(FourierShape((0.05, 0.08)), R, validate=True)
+
+
+def test_rejects_open_contour():
+    with pytest.raises(FrameGeometryError, match="not closed"):
+        Geometry(CustomShape(lambda p: 0.1 + 0.001 * p), R)
+
+
+def test_g_is_monotone_exactly_where_the_offset_has_no_cusp():
+    # rho x tau = -(delta^2 / L + R) never vanishes for delta > 0, so g' has the sign
+    # of 1 + R kappa_f: a non-monotone g always comes with a cusp, and is rejected as one.
+    geo = Geometry(CustomShape(lambda p: 0.1 - 0.07 * ca.cos(p)), 0.03, validate=False)
+    phi = np.linspace(0, 2 * np.pi, 4001)
+    margin = 1 + geo.rolling_radius * geo.curvature(phi)
+    gp = geo.g_prime(phi)
+    assert np.min(gp) < 0
+    keep = np.abs(margin) > 1e-6
+    np.testing.assert_array_equal(np.sign(gp[keep]), np.sign(margin[keep]))
+    with pytest.raises(FrameGeometryError, match="cusp"):
+        geo.validate()
+
+
+def test_summary_margin_matches_curvature():
+    geo = Geometry(Butterfly(), R)
+    s = geo.summary()
+    assert s.cusp_margin == pytest.approx(1 - R / s.concave_radius_min_m, rel=1e-9)
+    assert s.ball_centre_radius_min_m < s.ball_centre_radius_max_m
