@@ -1,4 +1,4 @@
-"""Sub-commands beyond ``geometry`` (planning, simulation)."""
+"""Sub-commands beyond ``geometry``: planning and simulation."""
 
 from __future__ import annotations
 
@@ -6,6 +6,87 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
+from butterfly_robot.errors import ConfigError
+
+
+def _print_json(data: dict[str, Any]) -> None:
+    from butterfly_robot.cli.main import _print_json as pj
+
+    pj(data)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.planning import plan
+
+    cfg = load_config(args.config)
+    result = plan(cfg, points=args.points)
+    if args.export_csv:
+        if result.orbit is None:
+            raise ConfigError(f"no orbit to export: {result.message}")
+        result.orbit.to_csv(args.export_csv)
+    if args.export_json:
+        if result.orbit is None:
+            raise ConfigError(f"no orbit to export: {result.message}")
+        result.orbit.to_json(args.export_json, metadata={"config": cfg.to_dict()})
+    if args.json:
+        _print_json(result.to_dict())
+    else:
+        print(result.report)
+        if result.orbit is not None:
+            for k, v in result.orbit.summary().items():
+                print(f"  {k:<32} {v:.6g}" if isinstance(v, float) else f"  {k:<32} {v}")
+        print(result.message)
+    return 0 if result.orbit is not None else 1
+
+
+def _parse_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(s) for s in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--c-range must look like 0:0.6 (two numbers separated by ':'), got {text!r}"
+        ) from None
+    return lo, hi
+
+
+def _cmd_analyze_vhc(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.model import Robot
+    from butterfly_robot.planning import sine_admissible_interval
+
+    cfg = load_config(args.config)
+    res = sine_admissible_interval(Robot(cfg.params).dynamics, args.c_range, points=args.points)
+    data = res.to_dict()
+    if args.json:
+        _print_json(data)
+    else:
+        print(f"sine family Theta = varphi - c sin(2 varphi), c in {list(res.c_range)}")
+        if not res.intervals:
+            print("  no admissible c in the range")
+        for lo, hi in res.intervals:
+            print(f"  admissible: {lo:.6f} <= c <= {hi:.6f}")
+        print(f"  closed form (exact geometry): c < {res.exact_bounds[1]:.6f}")
+        if res.thesis_bounds is not None:
+            print(f"  thesis eq. 4.29 (R -> 0):     c < {res.thesis_bounds[1]:.6f}")
+    return 0
+
 
 def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
     """Add the sub-commands to the ``sub`` parsers."""
+    p = sub.add_parser("plan", help="VHC feasibility and nominal orbit")
+    common(p)
+    p.add_argument("--export-csv", metavar="FILE", help="write the orbit samples as CSV")
+    p.add_argument("--export-json", metavar="FILE", help="write the orbit samples as JSON")
+    p.add_argument("--points", type=int, default=501, help="orbit samples (default 501)")
+    p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("analyze-vhc", help="admissible c interval of the sine family")
+    common(p)
+    p.add_argument("--c-range", type=_parse_range, default=(0.0, 0.6), metavar="LO:HI")
+    p.add_argument("--points", type=int, default=61, help="scan points (default 61)")
+    p.set_defaults(func=_cmd_analyze_vhc)
+
+    from butterfly_robot.cli import simulate_cmd
+
+    simulate_cmd.register(sub, common)

@@ -1,0 +1,239 @@
+"""VHC planning: reduced dynamics, equilibria, integral of motion, orbit, launch speed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from butterfly_robot import (
+    AtanVHC,
+    BallParameters,
+    Butterfly,
+    ConvergenceError,
+    CustomVHC,
+    FourierVHC,
+    Robot,
+    RobotParameters,
+    SineVHC,
+    VHCError,
+)
+from butterfly_robot.planning import (
+    ReducedDynamics,
+    analyze,
+    find_equilibria,
+    minimal_launch_speed,
+    nominal_orbit,
+    plan,
+    sine_admissible_interval,
+    symmetric_point_threshold,
+)
+
+
+@pytest.fixture(scope="module")
+def reduced(robot):
+    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
+
+
+def classify_at_symmetric_points(rd):
+    """Kinds of the equilibria lying exactly at n pi and at odd multiples of pi/2."""
+    eqs = find_equilibria(rd)
+    kinds = {}
+    for e in eqs:
+        k = round(e.varphi / (math.pi / 2))
+        if abs(e.varphi - k * math.pi / 2) < 1e-9:
+            kinds[k % 2] = e.kind
+    return kinds.get(0), kinds.get(1), len(eqs)
+
+
+def test_alpha_positive_for_defaults(reduced):
+    rep = analyze(reduced, 0.0, 4.3)
+    assert rep.alpha_min > 0 and rep.singular_points == ()
+
+
+@pytest.mark.parametrize("c", [0.1, 0.3, 0.45])
+def test_thesis_pattern_inside_admissible_interval(robot, c):
+    rd = ReducedDynamics(robot.dynamics, SineVHC(c))
+    eqs = find_equilibria(rd)
+    assert len(eqs) == 2
+    for e in eqs:
+        k = round(e.varphi / (math.pi / 2))
+        assert e.varphi == pytest.approx(k * math.pi / 2, abs=1e-9)
+        assert e.kind == ("centre" if k % 2 == 0 else "saddle")
+    assert analyze(rd, 0.0, 4.3).thesis_pattern
+
+
+def test_default_c_is_past_the_pitchfork_with_exact_geometry(reduced, robot):
+    """With R = 10.8 mm the point pi/2 is a centre for c = 0.49, flanked by two saddles
+    placed symmetrically (the shape and VHC are symmetric about pi/2)."""
+    eqs = find_equilibria(reduced)
+    kinds = {round(e.varphi, 6): e.kind for e in eqs}
+    assert kinds[round(math.pi / 2, 6)] == "centre"
+    saddles = sorted(e.varphi for e in eqs if e.kind == "saddle")
+    assert len(saddles) == 2
+    assert saddles[0] + saddles[1] == pytest.approx(math.pi, abs=1e-9)
+    # ... and the closed form says why: Theta'(pi/2) = 1 + 2c > r kappa at pi/2.
+    assert 1 + 2 * 0.49 > symmetric_point_threshold(robot.dynamics, math.pi / 2)
+
+
+CASES = [
+    (0.1095, 0.0405, 0.2),
+    (0.1095, 0.0405, 0.52),
+    (0.12, 0.02, 0.1),
+    (0.12, 0.02, 0.2),
+    (0.10, 0.03, 0.3),
+    (0.10, 0.03, 0.5),
+]
+
+
+@pytest.mark.parametrize(("a", "b", "c"), CASES)
+def test_thesis_4_29_agrees_with_numerics_for_a_point_ball(a, b, c):
+    """As R -> 0 the exact classification tends to the thesis' analytic eq. 4.29."""
+    ball = BallParameters(radius=12.5e-3 + 1e-9, half_gap=12.5e-3, inertia=5.48e-7)
+    robot = Robot(RobotParameters(ball=ball, shape=Butterfly(a, b)))
+    rd = ReducedDynamics(robot.dynamics, SineVHC(c))
+    at0, at_half, _ = classify_at_symmetric_points(rd)
+    assert at0 == ("centre" if 1 - 2 * c > (a - 5 * b) / (a - b) else "saddle")
+    assert at_half == ("saddle" if 1 + 2 * c < (a + 5 * b) / (a + b) else "centre")
+
+
+@pytest.mark.parametrize(("a", "b", "c"), CASES)
+def test_exact_closed_form_agrees_with_numerics(a, b, c):
+    robot = Robot(RobotParameters(shape=Butterfly(a, b)))
+    rd = ReducedDynamics(robot.dynamics, SineVHC(c))
+    at0, at_half, _ = classify_at_symmetric_points(rd)
+    t0 = symmetric_point_threshold(robot.dynamics, 0.0)
+    t1 = symmetric_point_threshold(robot.dynamics, math.pi / 2)
+    assert at0 == ("centre" if 1 - 2 * c > t0 else "saddle")
+    assert at_half == ("centre" if 1 + 2 * c > t1 else "saddle")
+
+
+def test_admissible_interval_matches_closed_form(robot):
+    res = sine_admissible_interval(robot.dynamics, (0.0, 0.6), points=13)
+    assert len(res.intervals) == 1
+    lo, hi = res.intervals[0]
+    assert lo == 0.0
+    assert hi == pytest.approx(res.exact_bounds[1], abs=2e-6)
+    assert hi < 0.49 < res.thesis_bounds[1]
+
+
+def test_integral_of_motion_constant_over_ten_periods(reduced):
+    v0, vd0 = 0.0, 4.3
+    iom = reduced.integral_of_motion(v0, vd0)
+    geo = reduced.dynamics.geometry
+    p = reduced._p_value
+
+    def rhs(t, y):
+        return np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel()
+
+    sol = solve_ivp(rhs, (0, 10 * 1.9482), [0.0, vd0], method="DOP853", rtol=1e-12, atol=1e-12)
+    varphi = geo.g(sol.y[0])
+    assert varphi[-1] > 9.9 * math.pi
+    err = iom(varphi, sol.y[1])
+    assert np.max(np.abs(err)) <= 1e-8 * vd0**2
+
+
+def test_integral_of_motion_with_asymmetric_vhc(robot):
+    """A VHC without the varphi -> -varphi symmetry still has I0 = 0 along solutions."""
+    rd = ReducedDynamics(robot.dynamics, FourierVHC((-0.3, 0.05)))
+    vd0 = 5.0
+    iom = rd.integral_of_motion(0.4, vd0)
+    geo = robot.geometry
+    p = rd._p_value
+    sol = solve_ivp(
+        lambda t, y: np.asarray(rd.f_reduced_rhs(y[0], y[1], p)).ravel(),
+        (0, 6.0),
+        [float(geo.phi_from_varphi(0.4)), vd0],
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    err = iom(geo.g(sol.y[0]), sol.y[1])
+    assert np.max(np.abs(err)) <= 1e-8 * vd0**2
+
+
+def test_nominal_orbit_is_periodic(reduced):
+    orbit = nominal_orbit(reduced, 0.0, 4.3)
+    assert orbit.end_state[0] == pytest.approx(math.pi, abs=1e-9)
+    assert orbit.end_state[1] == pytest.approx(4.3, abs=1e-9)
+    assert orbit.theta[-1] == pytest.approx(orbit.theta[0] + math.pi, abs=1e-9)
+    # Along the orbit I0 = 0 (an independent route to varphi_dot).
+    iom = reduced.integral_of_motion(0.0, 4.3)
+    np.testing.assert_allclose(iom(orbit.varphi, orbit.varphi_dot), 0, atol=1e-8 * 4.3**2)
+
+
+def test_minimal_launch_speed_separates_rolling_from_oscillation(reduced):
+    vmin = minimal_launch_speed(reduced, 0.0)
+    nominal_orbit(reduced, 0.0, vmin + 1e-3)  # rolls: no error
+    with pytest.raises(ConvergenceError, match="does not roll one way"):
+        nominal_orbit(reduced, 0.0, vmin - 1e-3)
+    assert analyze(reduced, 0.0, vmin + 1e-3).rolls_one_way
+    assert not analyze(reduced, 0.0, vmin - 1e-3).rolls_one_way
+
+
+def test_singular_vhc_reports_where_alpha_vanishes(robot):
+    rd = ReducedDynamics(robot.dynamics, SineVHC(1.0))
+    rep = analyze(rd, 0.0, 4.3)
+    assert not rep.alpha_positive
+    assert len(rep.singular_points) == 2
+    for v in rep.singular_points:
+        assert abs(float(rd.coefficients(v)["alpha"])) < 1e-12 * rep.alpha_max
+    assert "alpha = 0 at varphi" in str(rep)
+    assert plan_message(robot, 1.0).startswith("alpha vanishes")
+
+
+def plan_message(robot, c):
+    from butterfly_robot import RobotConfig
+
+    return plan(RobotConfig(params=robot.params, vhc=SineVHC(c))).message
+
+
+def test_orbit_matches_full_model_feedforward_simulation(reduced):
+    """u, F_n, F_s on the orbit equal those of the full model driven by the feed-forward."""
+    orbit = nominal_orbit(reduced, 0.0, 4.3)
+    d = reduced.dynamics
+    xi0 = d.to_internal(orbit.states[0])
+
+    def rhs(t, xi):
+        u = float(reduced.feedforward_internal(xi))
+        return np.asarray(d.f_xi_dot(xi, u)).ravel()
+
+    sol = solve_ivp(
+        rhs, (0, orbit.period), xi0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=orbit.t
+    )
+    xi = sol.y.T
+    u = reduced.feedforward_internal(xi)
+    fn, fs = d.constraint_forces(d.to_public(xi), u)
+    np.testing.assert_allclose(u, orbit.u, atol=1e-6 * np.max(np.abs(orbit.u)))
+    np.testing.assert_allclose(fn, orbit.normal_force, atol=1e-6 * np.max(orbit.normal_force))
+    np.testing.assert_allclose(fs, orbit.friction_force, atol=1e-6 * np.max(orbit.normal_force))
+
+
+def test_other_families_are_one_directional_and_reject_others(robot):
+    ReducedDynamics(robot.dynamics, AtanVHC())
+    ReducedDynamics(robot.dynamics, FourierVHC((-0.4, 0.02)))
+    with pytest.raises(VHCError, match="not one-directional"):
+        ReducedDynamics(robot.dynamics, CustomVHC(lambda v: 0.5 * v))
+    ReducedDynamics(robot.dynamics, CustomVHC(lambda v: 0.5 * v, one_directional=False))
+
+
+def test_export_csv_round_trip(reduced, tmp_path):
+    orbit = nominal_orbit(reduced, 0.0, 4.3, points=51)
+    path = tmp_path / "orbit.csv"
+    orbit.to_csv(path)
+    header = path.read_text().splitlines()[0].split(",")
+    assert header == [
+        "t_s",
+        "theta_rad",
+        "varphi_rad",
+        "theta_dot_rad_s",
+        "varphi_dot_rad_s",
+        "u_Nm",
+        "normal_force_N",
+        "friction_force_N",
+    ]
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(data[:, 5], orbit.u)
+    np.testing.assert_array_equal(data[:, 6], orbit.normal_force)
