@@ -1,0 +1,68 @@
+"""Controllers for the simulator: ``u = controller(t, x)``.
+
+A controller is any callable ``(t, x) -> u`` with ``t`` in s, ``x`` the public state
+``(theta, varphi, theta_dot, varphi_dot)`` (shape ``(4,)``, rad and rad/s) and ``u``
+the motor torque in N m (counter-clockwise positive). Controllers of this package
+also provide ``torque_internal(t, xi)`` on the internal state
+``xi = (theta, phi, theta_dot, varphi_dot)``, which spares the inversion of
+``varphi = g(phi)`` at every step; the simulator uses it when present.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from butterfly_robot.planning.reduced import ReducedDynamics
+
+__all__ = ["Controller", "FeedForward", "ZeroTorque"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """``u = controller(t, x)`` (N m); ``name`` labels the run's metadata."""
+
+    name: str
+
+    def __call__(self, t: float, x: NDArray[np.float64]) -> float: ...
+
+
+class ZeroTorque:
+    """``u = 0``: the frame turns freely."""
+
+    name = "none"
+
+    def __call__(self, t: float, x: NDArray[np.float64]) -> float:
+        return 0.0
+
+    def torque_internal(self, t: float, xi: NDArray[np.float64]) -> float:
+        return 0.0
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+class FeedForward:
+    """Thesis eq. 4.4: the torque that keeps ``theta = Theta(varphi)`` if the state is on it.
+
+    ``u = [M11 M12] (Phi' varphi_dd + Phi'' varphi_dot^2) + [C11 C12] q_dot + G1`` with
+    ``varphi_dd = -(beta varphi_dot^2 + gamma)/alpha`` at the measured ``varphi, varphi_dot``
+    and ``M, C, G`` at the measured state. There is no feedback: errors are not corrected.
+    """
+
+    name = "feedforward"
+
+    def __init__(self, reduced: ReducedDynamics) -> None:
+        self.reduced = reduced
+
+    def torque_internal(self, t: float, xi: NDArray[np.float64]) -> float:
+        return float(self.reduced.f_feedforward(xi, self.reduced._p_value))
+
+    def __call__(self, t: float, x: NDArray[np.float64]) -> float:
+        xi = self.reduced.dynamics.to_internal(np.asarray(x, dtype=float))
+        return self.torque_internal(t, xi)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "vhc": self.reduced.vhc.to_config()}

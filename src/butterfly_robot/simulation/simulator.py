@@ -1,0 +1,406 @@
+"""Simulation of the full robot (4 states) and of the reduced dynamics.
+
+The full model is integrated in the internal state ``xi = (theta, phi, theta_dot,
+varphi_dot)``, in which every term is explicit (no inversion of ``g`` per step and no
+look-up table), with angles never wrapped. Events are located by the integrator's
+root finding on its dense output:
+
+* ``contact_lost``: ``F_n`` crosses zero downwards;
+* ``slipped``: ``mu F_n - |F_s|`` crosses zero downwards (only if ``mu`` is given);
+* ``torque_limit``: ``|u|`` reaches the limit (only if given);
+* ``singular``: ``alpha(varphi)`` of the VHC crosses zero (only with a VHC);
+* ``vhc_error_0p1_rad``: ``|theta - Theta(varphi)|`` first reaches 0.1 rad (a flag,
+  the run goes on).
+
+A non-finite state or a solver failure ends the run with status ``failed``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from butterfly_robot._version import __version__
+from butterfly_robot.model.robot import Robot
+from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
+from butterfly_robot.simulation.controllers import Controller
+from butterfly_robot.simulation.results import Event, SimulationResult
+
+__all__ = ["SimulationOptions", "on_constraint", "simulate", "simulate_reduced"]
+
+FloatArray = NDArray[np.float64]
+
+#: Threshold of the VHC-error flag (rad).
+VHC_ERROR_FLAG = 0.1
+#: Seconds of wall time between two progress reports.
+PROGRESS_INTERVAL_S = 0.5
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """How to run a simulation.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time (s).
+    rtol, atol : float
+        Integrator tolerances.
+    method : str
+        A ``scipy.integrate.solve_ivp`` method (explicit ones suit this non-stiff model).
+    sample_dt : float
+        Spacing of the stored samples (s); the end of the run is always stored.
+    check_contact : bool
+        End the run when ``F_n`` reaches zero.
+    mu : float or None
+        Friction coefficient for the slip check; ``None``: no slip check.
+    torque_limit : float or None
+        End the run when ``|u|`` reaches it (N m); ``None``: no limit.
+    progress : callable or None
+        Called as ``progress(t, duration)`` at most every 0.5 s of wall time.
+    """
+
+    duration: float = 5.0
+    rtol: float = 1e-9
+    atol: float = 1e-9
+    method: str = "DOP853"
+    sample_dt: float = 0.01
+    check_contact: bool = True
+    mu: float | None = None
+    torque_limit: float | None = None
+    progress: Callable[[float, float], None] | None = None
+
+    def __post_init__(self) -> None:
+        for key in ("duration", "rtol", "atol", "sample_dt"):
+            v = getattr(self, key)
+            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"`{key}` must be a finite number > 0, got {v!r}")
+        if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
+            raise ValueError(f"`mu` must be >= 0 or None, got {self.mu!r}")
+        if self.torque_limit is not None and not (
+            math.isfinite(self.torque_limit) and self.torque_limit > 0
+        ):
+            raise ValueError(f"`torque_limit` must be > 0 or None, got {self.torque_limit!r}")
+
+    def describe(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("progress")
+        return d
+
+
+class _NonFinite(Exception):
+    pass
+
+
+def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) -> FloatArray:
+    """Public state on the VHC: ``(Theta(varphi), varphi, Theta'(varphi) varphi_dot, varphi_dot)``."""
+    c = reduced.coefficients(np.array(varphi))
+    return np.array([float(c["Theta"]), varphi, float(c["Theta_prime"]) * varphi_dot, varphi_dot])
+
+
+class _Model:
+    """Compiled-once CasADi functions the integration loop needs."""
+
+    def __init__(self, robot: Robot, reduced: ReducedDynamics | None) -> None:
+        d = robot.dynamics
+        s = d.sym
+        self.dynamics = d
+        self.f_rhs = d.f_xi_dot
+        self.f_forces = ca.Function(
+            "forces", [s.xi, s.u], [s.normal_force, s.friction_force, s.energy, s.geo.g]
+        )
+        self.reduced = reduced
+        if reduced is not None:
+            self.f_alpha = ca.Function(
+                "alpha_phi", [s.geo.phi, reduced.p], [reduced.f_abg(s.geo.phi, reduced.p)[0]]
+            )
+
+
+def _torque_fn(controller: Controller, model: _Model) -> Callable[[float, FloatArray], float]:
+    internal = getattr(controller, "torque_internal", None)
+    if callable(internal):
+        return lambda t, xi: float(internal(t, xi))
+    geo = model.dynamics.geometry
+
+    def via_public(t: float, xi: FloatArray) -> float:
+        x = np.array([xi[0], float(geo.g(xi[1])), xi[2], xi[3]])
+        return float(controller(t, x))
+
+    return via_public
+
+
+def simulate(
+    robot: Robot,
+    controller: Controller,
+    x0: ArrayLike,
+    options: SimulationOptions | None = None,
+    *,
+    reduced: ReducedDynamics | None = None,
+    launch: tuple[float, float] | None = None,
+) -> SimulationResult:
+    """Simulate the full robot under ``controller`` from the public state ``x0``.
+
+    Parameters
+    ----------
+    robot : Robot
+    controller : Controller
+        ``u = controller(t, x)`` (N m).
+    x0 : array_like, shape (4,)
+        ``(theta, varphi, theta_dot, varphi_dot)`` at t = 0.
+    options : SimulationOptions, optional
+    reduced : ReducedDynamics, optional
+        The VHC the run is measured against (VHC error, singular event, integral of motion).
+    launch : (varphi0, varphi_dot0), optional
+        Reference of the integral of motion; defaults to ``x0``'s ``varphi`` and rate.
+
+    Returns
+    -------
+    SimulationResult
+        Never raises for a physical end of the run (contact lost, slip, ...): the
+        status says what happened. Raises ``ValueError`` for bad arguments.
+    """
+    opts = options if options is not None else SimulationOptions()
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (4,) or not np.all(np.isfinite(x0)):
+        raise ValueError(
+            f"`x0` must be 4 finite numbers (theta, varphi, theta_dot, varphi_dot), got {x0!r}"
+        )
+    if not callable(controller):
+        raise ValueError(f"`controller` must be callable as controller(t, x), got {controller!r}")
+    model = _Model(robot, reduced)
+    torque = _torque_fn(controller, model)
+    xi0 = model.dynamics.to_internal(x0)
+    p = reduced._p_value if reduced is not None else None
+    counter = [0]
+    last_report = [time.perf_counter()]
+
+    def rhs(t: float, xi: FloatArray) -> FloatArray:
+        counter[0] += 1
+        u = torque(t, xi)
+        out = np.asarray(model.f_rhs(xi, u)).ravel()
+        if not (math.isfinite(u) and np.all(np.isfinite(out))):
+            raise _NonFinite(t)
+        if opts.progress is not None:
+            now = time.perf_counter()
+            if now - last_report[0] > PROGRESS_INTERVAL_S:
+                last_report[0] = now
+                opts.progress(t, opts.duration)
+        return out
+
+    def forces(t: float, xi: FloatArray) -> tuple[float, float]:
+        fn, fs, _, _ = model.f_forces(xi, torque(t, xi))
+        return float(fn), float(fs)
+
+    events: list[Callable[[float, FloatArray], float]] = []
+    kinds: list[str] = []
+
+    def add(kind: str, fn: Callable[[float, FloatArray], float], terminal: bool) -> None:
+        fn.terminal = terminal  # type: ignore[attr-defined]
+        fn.direction = -1  # type: ignore[attr-defined]
+        events.append(fn)
+        kinds.append(kind)
+
+    if opts.check_contact:
+        add("contact_lost", lambda t, xi: forces(t, xi)[0], True)
+    if opts.mu is not None:
+        mu = opts.mu
+
+        def slip(t: float, xi: FloatArray) -> float:
+            fn, fs = forces(t, xi)
+            return mu * fn - abs(fs)
+
+        add("slipped", slip, True)
+    if opts.torque_limit is not None:
+        lim = opts.torque_limit
+        add("torque_limit", lambda t, xi: lim - abs(torque(t, xi)), True)
+    if reduced is not None:
+        add("singular", lambda t, xi: float(model.f_alpha(xi[1], p)), True)
+        add(
+            "vhc_error_0p1_rad",
+            lambda t, xi: VHC_ERROR_FLAG**2 - float(reduced.f_vhc_error(xi, p)) ** 2,
+            False,
+        )
+
+    t_eval = np.append(np.arange(0.0, opts.duration, opts.sample_dt), opts.duration)
+    start = time.perf_counter()
+    status, message = "completed", f"ran the full {opts.duration:g} s"
+    found: list[Event] = []
+    fn0, fs0 = forces(0.0, xi0)
+    initial_fail = None
+    if opts.check_contact and fn0 <= 0:
+        initial_fail = (
+            "contact_lost",
+            f"F_n = {fn0:.3g} N <= 0 at the start: the ball is not pressed on the frame",
+        )
+    elif opts.mu is not None and abs(fs0) > opts.mu * fn0:
+        initial_fail = ("slipped", f"|F_s| > mu F_n at the start (|F_s| = {abs(fs0):.3g} N)")
+    if initial_fail is not None:
+        ts, ys = np.zeros(1), xi0[:, None]
+        status, message = initial_fail
+        found.append(Event(status, 0.0, tuple(float(v) for v in x0)))  # type: ignore[arg-type]
+    else:
+        try:
+            sol = solve_ivp(
+                rhs,
+                (0.0, opts.duration),
+                xi0,
+                method=opts.method,
+                rtol=opts.rtol,
+                atol=opts.atol,
+                t_eval=t_eval,
+                events=events or None,
+            )
+            ts, ys = sol.t, sol.y
+            if sol.status == -1:
+                status, message = "failed", f"integrator failed: {sol.message}"
+            for kind, te, ye in zip(kinds, sol.t_events or [], sol.y_events or [], strict=False):
+                for tk, yk in zip(te, ye, strict=True):
+                    found.append(Event(kind, float(tk), tuple(model.dynamics.to_public(yk))))  # type: ignore[arg-type]
+            found.sort(key=lambda e: e.t)
+            if sol.status == 1:
+                term = next(e for e in found if e.kind != "vhc_error_0p1_rad")
+                status = term.kind
+                message = {
+                    "contact_lost": "the ball left the frame (F_n reached 0)",
+                    "slipped": f"the ball slipped (|F_s| reached mu F_n, mu = {opts.mu})",
+                    "torque_limit": f"|u| reached the torque limit {opts.torque_limit} N m",
+                    "singular": "alpha of the VHC reached 0: the reduced dynamics are singular",
+                }[term.kind] + f" at t = {term.t:.9g} s"
+                yk = np.asarray(sol.y_events[kinds.index(term.kind)][0])
+                ts = np.append(ts, term.t)
+                ys = np.concatenate([ys, yk[:, None]], axis=1)
+        except _NonFinite as exc:
+            status, message = "failed", f"the state became non-finite at t = {exc.args[0]:.6g} s"
+            ts, ys = np.zeros(1), xi0[:, None]
+    wall = time.perf_counter() - start
+    return _assemble(
+        model,
+        torque,
+        ts,
+        ys.T,
+        status,
+        message,
+        tuple(found),
+        counter[0],
+        wall,
+        controller,
+        opts,
+        reduced,
+        launch if launch is not None else (float(x0[1]), float(x0[3])),
+        robot,
+    )
+
+
+def _assemble(
+    model: _Model,
+    torque: Callable[[float, FloatArray], float],
+    t: FloatArray,
+    xi: FloatArray,
+    status: str,
+    message: str,
+    events: tuple[Event, ...],
+    nfev: int,
+    wall: float,
+    controller: Controller,
+    opts: SimulationOptions,
+    reduced: ReducedDynamics | None,
+    launch: tuple[float, float],
+    robot: Robot,
+) -> SimulationResult:
+    u = np.array([torque(float(tk), xk) for tk, xk in zip(t, xi, strict=True)])
+    fn, fs, energy, varphi = (np.asarray(o).ravel() for o in model.f_forces(xi.T, u.reshape(1, -1)))
+    states = xi.copy()
+    states[:, 1] = varphi
+    if reduced is not None:
+        p = reduced._p_value
+        vhc_err = np.asarray(reduced.f_vhc_error(xi.T, p)).ravel()
+        try:
+            iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
+        except Exception:  # a singular VHC has no integral of motion
+            iom = None
+        iom_err = iom(states[:, 1], states[:, 3]) if iom is not None else np.full(len(t), np.nan)
+    else:
+        vhc_err = np.full(len(t), np.nan)
+        iom_err = np.full(len(t), np.nan)
+    describe = getattr(controller, "describe", None)
+    meta = {
+        "package_version": __version__,
+        "parameters": _params_dict(robot),
+        "controller": describe()
+        if callable(describe)
+        else {"name": getattr(controller, "name", "custom")},
+        "solver": opts.describe(),
+        "launch": {"varphi_rad": launch[0], "varphi_dot_rad_s": launch[1]},
+    }
+    return SimulationResult(
+        status=status,
+        message=message,
+        t=np.asarray(t, dtype=float),
+        states=states,
+        u=u,
+        normal_force=fn,
+        friction_force=fs,
+        energy=energy,
+        vhc_error=vhc_err,
+        iom_error=iom_err,
+        events=events,
+        rhs_evaluations=nfev,
+        wall_time=wall,
+        metadata=meta,
+    )
+
+
+def _params_dict(robot: Robot) -> dict[str, Any]:
+    p = robot.params
+    try:
+        shape = p.shape.to_config()
+    except ValueError:
+        shape = {"shape": p.shape.name}
+    return {
+        "ball": {
+            "mass": p.ball.mass,
+            "radius": p.ball.radius,
+            "half_gap": p.ball.half_gap,
+            "inertia": p.ball.inertia,
+        },
+        "frame": {"inertia": p.frame_inertia, **shape},
+        "environment": {"gravity": p.gravity},
+    }
+
+
+def simulate_reduced(
+    reduced: ReducedDynamics,
+    varphi0: float,
+    varphi_dot0: float,
+    duration: float,
+    rtol: float = 1e-12,
+    t_eval: ArrayLike | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Integrate ``alpha varphi_dd + beta varphi_dot^2 + gamma = 0``.
+
+    Returns
+    -------
+    t, varphi, varphi_dot : ndarray, shape (N,)
+    """
+    geo = reduced.dynamics.geometry
+    p = reduced._p_value
+    sol = solve_ivp(
+        lambda t, y: np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel(),
+        (0.0, duration),
+        [float(geo.phi_from_varphi(varphi0)), varphi_dot0],
+        method="DOP853",
+        rtol=rtol,
+        atol=rtol,
+        t_eval=None if t_eval is None else np.asarray(t_eval, dtype=float),
+    )
+    if not sol.success:
+        raise RuntimeError(f"reduced dynamics integration failed: {sol.message}")
+    return sol.t, geo.g(sol.y[0]), sol.y[1]
