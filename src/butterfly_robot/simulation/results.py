@@ -49,7 +49,7 @@ class Event:
 
     kind: str
     t: float
-    state: tuple[float, float, float, float]
+    state: tuple[float, ...]
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "t_s": self.t, "state": list(self.state)}
@@ -202,7 +202,7 @@ class SimulationResult:
         atomic_write_text(paths["csv"], buf.getvalue())
 
         def write_npz(fh: Any) -> None:
-            np.savez_compressed(fh, **series)
+            np.savez_compressed(fh, allow_pickle=False, **series)
 
         atomic_write(paths["npz"], write_npz)
         meta = {
@@ -225,7 +225,7 @@ class SimulationResult:
             s = {k: np.array(data[k]) for k in data.files}
         summ = meta["summary"]
         events = tuple(
-            Event(e["kind"], float(e["t_s"]), tuple(e["state"]))  # type: ignore[arg-type]
+            Event(e["kind"], float(e["t_s"]), tuple(float(v) for v in e["state"]))
             for e in summ["events"]
         )
         return cls(

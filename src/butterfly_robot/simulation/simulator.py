@@ -101,7 +101,7 @@ class _NonFinite(Exception):
 
 
 def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) -> FloatArray:
-    """Public state on the VHC: ``(Theta(varphi), varphi, Theta'(varphi) varphi_dot, varphi_dot)``."""
+    """Public state on the VHC: ``(Theta, varphi, Theta' varphi_dot, varphi_dot)``."""
     c = reduced.coefficients(np.array(varphi))
     return np.array([float(c["Theta"]), varphi, float(c["Theta_prime"]) * varphi_dot, varphi_dot])
 
@@ -178,7 +178,7 @@ def simulate(
     model = _Model(robot, reduced)
     torque = _torque_fn(controller, model)
     xi0 = model.dynamics.to_internal(x0)
-    p = reduced._p_value if reduced is not None else None
+    p = reduced._p_value if reduced is not None else np.zeros(0)
     counter = [0]
     last_report = [time.perf_counter()]
 
@@ -245,7 +245,7 @@ def simulate(
     if initial_fail is not None:
         ts, ys = np.zeros(1), xi0[:, None]
         status, message = initial_fail
-        found.append(Event(status, 0.0, tuple(float(v) for v in x0)))  # type: ignore[arg-type]
+        found.append(Event(status, 0.0, tuple(float(v) for v in x0)))
     else:
         try:
             sol = solve_ivp(
@@ -263,7 +263,8 @@ def simulate(
                 status, message = "failed", f"integrator failed: {sol.message}"
             for kind, te, ye in zip(kinds, sol.t_events or [], sol.y_events or [], strict=False):
                 for tk, yk in zip(te, ye, strict=True):
-                    found.append(Event(kind, float(tk), tuple(model.dynamics.to_public(yk))))  # type: ignore[arg-type]
+                    state = tuple(float(v) for v in model.dynamics.to_public(yk))
+                    found.append(Event(kind, float(tk), state))
             found.sort(key=lambda e: e.t)
             if sol.status == 1:
                 term = next(e for e in found if e.kind != "vhc_error_0p1_rad")
