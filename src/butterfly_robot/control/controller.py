@@ -1,0 +1,180 @@
+"""Orbital stabilization: the transverse-linearization controller.
+
+``u(x)``: take the phase from the measured ``varphi`` (the orbit point with the same
+``varphi``), form ``x_perp = (y, y_dot, I)``, apply ``v = -K(varphi) x_perp`` and the
+partial-feedback-linearizing torque that gives ``y_dd = v``. ``K`` and the orbit's
+``Y*(varphi) = varphi_dot*^2`` are stored as periodic cubic B-splines in ``varphi``
+over one period. The phase is wrapped exactly (``varphi`` modulo the period), so
+nothing is left at the end of a table however long the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from butterfly_robot.control.riccati import (
+    RiccatiSolution,
+    floquet_multipliers,
+    solve_periodic_riccati,
+)
+from butterfly_robot.control.transverse import TransverseLinearization
+from butterfly_robot.planning.reduced import ReducedDynamics
+
+__all__ = ["StabilizationDesign", "TransverseController", "design_stabilization"]
+
+FloatArray = NDArray[np.float64]
+
+#: Points per period of the phase tables of K and Y*.
+PHASE_POINTS = 2048
+
+
+@dataclass(frozen=True)
+class StabilizationDesign:
+    """The result of the design: Riccati solution, gains and Floquet multipliers.
+
+    Attributes
+    ----------
+    q, r : ndarray
+        Weights of ``x_perp = (y, y_dot, I)`` and of ``v``.
+    riccati : RiccatiSolution
+        ``P(t)``, ``K(t)`` over one period of the orbit.
+    floquet : ndarray, shape (3,)
+        Closed-loop Floquet multipliers of the transverse system (must be inside the unit circle).
+    period : float
+        Orbit period (s).
+    """
+
+    q: FloatArray
+    r: FloatArray
+    riccati: RiccatiSolution
+    floquet: FloatArray
+    period: float
+    linearization: TransverseLinearization
+
+    @property
+    def stable(self) -> bool:
+        return bool(np.all(np.abs(self.floquet) < 1))
+
+    def summary(self) -> dict[str, Any]:
+        k = self.riccati.K[:, 0, :]
+        return {
+            "period_s": self.period,
+            "riccati_periods": self.riccati.periods,
+            "riccati_residual": self.riccati.residual,
+            "floquet_multipliers": [[float(z.real), float(z.imag)] for z in self.floquet],
+            "floquet_abs_max": float(np.max(np.abs(self.floquet))),
+            "stable": self.stable,
+            "gain_min": k.min(axis=0).tolist(),
+            "gain_max": k.max(axis=0).tolist(),
+            "q": np.diag(self.q).tolist(),
+            "r": float(self.r.ravel()[0]),
+        }
+
+
+def design_stabilization(
+    reduced: ReducedDynamics,
+    varphi0: float,
+    varphi_dot0: float,
+    q: ArrayLike = (10.0, 1.0, 1.0),
+    r: float = 1.0,
+) -> StabilizationDesign:
+    """Transverse linearization, periodic Riccati solution and Floquet multipliers.
+
+    Parameters
+    ----------
+    q : array_like, shape (3,) or (3, 3)
+        Weight of ``x_perp = (y, y_dot, I)`` (a vector is the diagonal).
+    r : float
+        Weight of ``v``.
+    """
+    qm = np.asarray(q, dtype=float)
+    if qm.ndim == 1:
+        qm = np.diag(qm)
+    rm = np.atleast_2d(float(r))
+    lin = TransverseLinearization(reduced, varphi0, varphi_dot0)
+
+    def a_of(t: float) -> FloatArray:
+        return lin.matrices(t)[0]
+
+    def b_of(t: float) -> FloatArray:
+        return lin.matrices(t)[1]
+
+    ric = solve_periodic_riccati(a_of, b_of, lin.period, qm, rm)
+    mult = floquet_multipliers(a_of, b_of, ric)
+    return StabilizationDesign(qm, rm, ric, mult, lin.period, lin)
+
+
+class TransverseController:
+    """``u = u_pfl(x, v)`` with ``v = -K(varphi) x_perp`` (N m).
+
+    Parameters
+    ----------
+    design : StabilizationDesign
+    reduced : ReducedDynamics, optional
+        The model the controller believes in (defaults to the design's). With model
+        mismatch, pass the nominal one here and the perturbed robot to the simulator.
+    """
+
+    name = "stabilizing"
+
+    def __init__(self, design: StabilizationDesign, reduced: ReducedDynamics | None = None) -> None:
+        lin = design.linearization
+        self.design = design
+        self.reduced = reduced if reduced is not None else lin.reduced
+        rd = self.reduced
+        per = rd.period
+        v0 = lin.varphi0
+        sign = 1.0 if lin.varphi_dot0 > 0 else -1.0
+        grid = v0 + np.linspace(0.0, per, PHASE_POINTS + 1)
+        ystar = lin.iom.speed_squared(grid)
+        # Gains by orbit time -> by phase varphi.
+        t_s = design.riccati.t
+        phi_s, _ = lin.orbit_state(t_s)
+        varphi_s = rd.dynamics.geometry.g(phi_s)
+        if sign < 0:
+            varphi_s = varphi_s[::-1]
+        k_s = design.riccati.K[:, 0, :] if sign > 0 else design.riccati.K[::-1, 0, :]
+        from scipy.interpolate import CubicSpline
+
+        k_grid = CubicSpline(
+            np.concatenate([varphi_s[:-1], [varphi_s[0] + sign * per]]) if sign > 0 else varphi_s,
+            np.concatenate([k_s[:-1], k_s[:1]]),
+            bc_type="periodic",
+        )(grid)
+        s = rd.dynamics.sym
+        xi = s.xi
+        geo = s.geo
+        varphi = geo.g
+        phase = varphi - v0 - per * ca.floor((varphi - v0) / per)
+        pts = [np.linspace(0.0, per, PHASE_POINTS + 1).tolist()]
+        y_int = ca.interpolant("Ystar", "bspline", pts, ystar.tolist())
+        k_int = [ca.interpolant(f"K{j}", "bspline", pts, k_grid[:, j].tolist()) for j in range(3)]
+        _, _, _, _, _, _, th, th1, _ = rd.f_abg(geo.phi, rd.p)
+        y = s.theta - th
+        yd = s.theta_dot - th1 * s.varphi_dot
+        big_i = s.varphi_dot**2 - y_int(phase)
+        x_perp = ca.vertcat(y, yd, big_i)
+        kvec = ca.vertcat(*(k(phase) for k in k_int))
+        v = -ca.dot(kvec, x_perp)
+        u, _ = TransverseLinearization._pfl(rd, xi, v)
+        self.f_u = ca.Function("u_stab", [xi, rd.p], [u, x_perp])
+
+    def torque_internal(self, t: float, xi: FloatArray) -> float:
+        return float(self.f_u(xi, self.reduced._p_value)[0])
+
+    def transverse_internal(self, xi: ArrayLike) -> FloatArray:
+        """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``."""
+        arr = np.asarray(xi, dtype=float)
+        out = np.asarray(self.f_u(arr.reshape(-1, 4).T, self.reduced._p_value)[1])
+        return out.T.reshape((*arr.shape[:-1], 3))
+
+    def __call__(self, t: float, x: FloatArray) -> float:
+        return self.torque_internal(t, self.reduced.dynamics.to_internal(np.asarray(x, float)))
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, **self.design.summary()}

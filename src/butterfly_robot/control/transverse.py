@@ -1,0 +1,156 @@
+r"""Transverse linearization of the nominal rolling orbit (Shiriaev et al., IEEE TAC 2005).
+
+Coordinates (``docs/stabilization.md``):
+
+* ``y = theta - Theta(varphi)`` and ``y_dot = theta_dot - Theta'(varphi) varphi_dot``;
+* ``I = varphi_dot^2 - Y*(varphi)``, where ``Y*(varphi) = varphi_dot*^2`` is the squared
+  speed of the nominal orbit at the same ``varphi``. The phase along the orbit is
+  ``varphi`` itself, so the projection of a state onto the orbit is the orbit point
+  with the same ``varphi`` (well defined while ``varphi_dot`` keeps its sign).
+
+Partial feedback linearization. With ``q_dd = a(q, q_dot) + b(q) u``,
+``a = -M^-1 (C q_dot + G)`` and ``b = M^-1 B``, the torque
+
+.. math::  u = \frac{v - L a + \Theta'' \dot\varphi^2}{L b},\qquad L = (1, -\Theta'),
+
+gives ``y_dd = v`` exactly. ``L b = alpha / det M``, so it exists wherever ``alpha != 0``.
+Since ``d Y*/d varphi = -2 (beta Y* + gamma)/alpha`` on the orbit,
+
+.. math::  \dot I = 2\dot\varphi\,\big(\ddot\varphi + (\beta(\dot\varphi^2 - I) + \gamma)/\alpha\big)
+           =: J(\varphi, \dot\varphi, I, y, \dot y, v),
+
+with ``varphi_dd`` of the full model under that torque. The linearization at
+``x_perp = 0`` on the orbit is
+
+.. math::
+
+    \frac{d}{dt} x_\perp = A(t) x_\perp + B(t) v,\quad
+    A = \begin{pmatrix} 0 & 1 & 0 \\ 0 & 0 & 0 \\ J_y & J_{\dot y} &
+        J_I + J_{\dot\varphi}/(2\dot\varphi^*) \end{pmatrix},\quad
+    B = \begin{pmatrix} 0 \\ 1 \\ J_v \end{pmatrix},
+
+all partial derivatives by CasADi's automatic differentiation (the last term of
+``A_33`` is the change of ``varphi_dot`` with ``I`` at fixed ``varphi``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.planning.orbit import _reduced_solution
+from butterfly_robot.planning.reduced import ReducedDynamics
+
+__all__ = ["TransverseLinearization"]
+
+FloatArray = NDArray[np.float64]
+
+
+class TransverseLinearization:
+    """The linear periodic transverse system along the orbit through a launch.
+
+    Parameters
+    ----------
+    reduced : ReducedDynamics
+    varphi0, varphi_dot0 : float
+        A point of the nominal orbit (rad, rad/s), ``varphi_dot0 != 0``.
+
+    Attributes
+    ----------
+    period : float
+        T (s).
+    """
+
+    def __init__(self, reduced: ReducedDynamics, varphi0: float, varphi_dot0: float) -> None:
+        self.reduced = reduced
+        self.varphi0 = float(varphi0)
+        self.varphi_dot0 = float(varphi_dot0)
+        sol = _reduced_solution(reduced, varphi0, varphi_dot0, 600.0)
+        if not sol.success or len(sol.t_events[0]) == 0:
+            raise ConvergenceError("no rolling orbit through this launch: it does not roll one way")
+        self.period = float(sol.t_events[0][0])
+        self._orbit = sol.sol
+        self.iom = reduced.integral_of_motion(varphi0, varphi_dot0)
+        d = reduced.dynamics.sym
+        geo = d.geo
+        p = reduced.p
+        phi, vd = geo.phi, d.varphi_dot
+        y = ca.SX.sym("y")
+        yd = ca.SX.sym("y_dot")
+        i_sym = ca.SX.sym("I")
+        v = ca.SX.sym("v")
+        _, _, _, _, _, _, th, th1, th2 = reduced.f_abg(phi, p)
+        alpha, beta, gamma = reduced.f_abg(phi, p)[:3]
+        xi = ca.vertcat(th + y, phi, th1 * vd + yd, vd)
+        u_pfl, qdd = self._pfl(reduced, xi, v)
+        jdot = 2 * vd * (qdd[1] + (beta * (vd**2 - i_sym) + gamma) / alpha)
+        args = ca.vertcat(y, yd, i_sym, vd, v)
+        grad = ca.jacobian(jdot, args)
+        zero = {y: 0, yd: 0, i_sym: 0, v: 0}
+        grad0 = ca.substitute(grad, ca.vertcat(*zero.keys()), ca.DM.zeros(4))
+        self._f_row3 = ca.Function("row3", [phi, vd, p], [grad0])
+
+    @staticmethod
+    def _pfl(reduced: ReducedDynamics, xi: Any, v: Any) -> tuple[Any, Any]:
+        """Torque that gives ``y_dd = v`` at internal state ``xi``, and the resulting ``q_dd``."""
+        s = reduced.dynamics.sym
+        sub_from = s.xi
+        mass = ca.substitute(s.mass, sub_from, xi)
+        cq = ca.substitute(s.coriolis @ s.q_dot + s.gravity, sub_from, xi)
+        _, _, _, _, _, _, _, th1, th2 = reduced.f_abg(xi[1], reduced.p)
+        minv = ca.inv(mass)
+        a = -minv @ cq
+        b = minv @ ca.DM([1, 0])
+        lvec = ca.horzcat(1, -th1)
+        u = (v - lvec @ a + th2 * xi[3] ** 2) / (lvec @ b)
+        return u, a + b * u
+
+    # -- along the orbit ---------------------------------------------------------------
+    def orbit_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``(phi, varphi_dot)`` of the orbit at times ``t`` (s), extended periodically."""
+        tt = np.asarray(t, dtype=float)
+        k = np.floor(tt / self.period)
+        y = self._orbit(tt - k * self.period)
+        # g(phi + P) = g(phi) + P for the symmetry period P, so phi shifts like varphi.
+        shift = self.reduced.period * (1 if self.varphi_dot0 > 0 else -1)
+        return y[0] + k * shift, y[1]
+
+    def matrices(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``A(t)``, ``B(t)`` at times ``t``: shapes ``(..., 3, 3)`` and ``(..., 3)``."""
+        tt = np.asarray(t, dtype=float)
+        phi, vd = self.orbit_state(tt.reshape(-1))
+        rows = np.asarray(
+            self._f_row3(phi.reshape(1, -1), vd.reshape(1, -1), self.reduced._p_value)
+        ).reshape(-1, 5)
+        n = rows.shape[0]
+        a = np.zeros((n, 3, 3))
+        a[:, 0, 1] = 1.0
+        a[:, 2, 0] = rows[:, 0]
+        a[:, 2, 1] = rows[:, 1]
+        a[:, 2, 2] = rows[:, 2] + rows[:, 3] / (2 * vd)
+        b = np.zeros((n, 3))
+        b[:, 1] = 1.0
+        b[:, 2] = rows[:, 4]
+        return a.reshape((*tt.shape, 3, 3)), b.reshape((*tt.shape, 3))
+
+    def open_loop_monodromy(self, rtol: float = 1e-10) -> FloatArray:
+        """Monodromy matrix of ``dx/dt = A(t) x`` over one period (v = 0)."""
+        return monodromy(lambda t: self.matrices(t)[0], self.period, rtol)
+
+
+def monodromy(a_of_t: Any, period: float, rtol: float = 1e-10) -> FloatArray:
+    """Monodromy matrix ``Phi(T)`` of ``dx/dt = A(t) x`` with ``Phi(0) = I``."""
+    n = np.asarray(a_of_t(0.0)).shape[-1]
+
+    def rhs(t: float, y: FloatArray) -> FloatArray:
+        return (np.asarray(a_of_t(t)) @ y.reshape(n, n)).ravel()
+
+    sol = solve_ivp(rhs, (0.0, period), np.eye(n).ravel(), method="DOP853", rtol=rtol, atol=rtol)
+    if not sol.success:
+        raise ConvergenceError(f"monodromy integration failed: {sol.message}")
+    return np.asarray(sol.y[:, -1].reshape(n, n))
