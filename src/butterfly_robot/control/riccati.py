@@ -161,7 +161,8 @@ def solve_periodic_riccati(
         if not sol.success or not np.all(np.isfinite(sol.y)):
             raise ConvergenceError(f"periodic Riccati integration failed: {sol.message}")
         p_start = sol.y[:, -1].reshape(n, n)
-        residual = float(np.linalg.norm(p_start - p_end) / max(np.linalg.norm(p_start), 1e-300))
+        scale = max(float(np.linalg.norm(p_start)), 1e-300)
+        residual = float(np.linalg.norm(p_start - p_end)) / scale
         p_end = p_start
         if residual <= tol:
             ps = sol.y.T[::-1].reshape(samples, n, n)

@@ -16,8 +16,10 @@ Partial feedback linearization. With ``q_dd = a(q, q_dot) + b(q) u``,
 gives ``y_dd = v`` exactly. ``L b = alpha / det M``, so it exists wherever ``alpha != 0``.
 Since ``d Y*/d varphi = -2 (beta Y* + gamma)/alpha`` on the orbit,
 
-.. math::  \dot I = 2\dot\varphi\,\big(\ddot\varphi + (\beta(\dot\varphi^2 - I) + \gamma)/\alpha\big)
-           =: J(\varphi, \dot\varphi, I, y, \dot y, v),
+.. math::
+
+    \dot I = 2\dot\varphi\,\big(\ddot\varphi + (\beta(\dot\varphi^2 - I) + \gamma)/\alpha\big)
+    =: J(\varphi, \dot\varphi, I, y, \dot y, v),
 
 with ``varphi_dd`` of the full model under that torque. The linearization at
 ``x_perp = 0`` on the orbit is
@@ -84,10 +86,9 @@ class TransverseLinearization:
         yd = ca.SX.sym("y_dot")
         i_sym = ca.SX.sym("I")
         v = ca.SX.sym("v")
-        _, _, _, _, _, _, th, th1, th2 = reduced.f_abg(phi, p)
-        alpha, beta, gamma = reduced.f_abg(phi, p)[:3]
+        alpha, beta, gamma, _, _, _, th, th1, _ = reduced.f_abg(phi, p)
         xi = ca.vertcat(th + y, phi, th1 * vd + yd, vd)
-        u_pfl, qdd = self._pfl(reduced, xi, v)
+        _, qdd = self._pfl(reduced, xi, v)
         jdot = 2 * vd * (qdd[1] + (beta * (vd**2 - i_sym) + gamma) / alpha)
         args = ca.vertcat(y, yd, i_sym, vd, v)
         grad = ca.jacobian(jdot, args)
