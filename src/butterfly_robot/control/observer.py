@@ -1,0 +1,186 @@
+r"""State estimation from a slow, late camera and a quantized encoder.
+
+An extended Kalman filter on the controller's (nominal) model, in the internal state
+``xi = (theta, phi, theta_dot, varphi_dot)``, runs at the control rate:
+
+* **predict** with the applied torque over one control period (RK4 of the nominal model;
+  Jacobian by automatic differentiation), process noise from an acceleration
+  uncertainty ``sigma_acc`` (rad/s^2) on both axes: ``Q = diag(s h^3/3, s h^3/3, s h, s h)``,
+  ``s = sigma_acc^2``;
+* **encoder** update every period: ``theta`` with variance ``q^2 / 12`` (``q = 2 pi / counts``);
+* **camera** update when a frame arrives: the ball centre's polar angle in the body frame,
+  ``varphi = atan2`` of ``Pi(theta_enc)^T p_world`` at the capture time, variance
+  ``(sigma_px / |rho|)^2``. A frame arrives ``latency`` after its capture: the filter
+  goes back to the capture step, applies the update there and re-runs the prediction and
+  the encoder updates up to now (a fixed-lag replay; the buffer holds only the latency).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from butterfly_robot.model.dynamics import Dynamics
+
+__all__ = ["EKFSettings", "LatencyEKF", "rk4_step_function"]
+
+FloatArray = NDArray[np.float64]
+
+
+def rk4_step_function(
+    dynamics: Dynamics,
+    h: float,
+    substeps: int,
+    *,
+    coulomb: float = 0.0,
+    viscous: float = 0.0,
+    smoothing: float = 1e-2,
+    jacobian: bool = False,
+) -> ca.Function:
+    """``xi_next = step(xi, u)``: RK4 over ``h`` (s) in ``substeps``, torque held constant.
+
+    The axle friction ``-coulomb tanh(theta_dot / smoothing) - viscous theta_dot`` (N m)
+    adds to ``u``. With ``jacobian=True`` the function also returns ``d xi_next / d xi``.
+    """
+    s = dynamics.sym
+    xi, u = s.xi, s.u
+    f = ca.Function("f", [xi, u], [s.xi_dot()])
+    dt = h / substeps
+
+    def fric(x: ca.SX) -> ca.SX:
+        return -coulomb * ca.tanh(x[2] / smoothing) - viscous * x[2]
+
+    x = xi
+    for _ in range(substeps):
+        k1 = f(x, u + fric(x))
+        x2 = x + dt / 2 * k1
+        k2 = f(x2, u + fric(x2))
+        x3 = x + dt / 2 * k2
+        k3 = f(x3, u + fric(x3))
+        x4 = x + dt * k3
+        k4 = f(x4, u + fric(x4))
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    outs = [x, ca.jacobian(x, xi)] if jacobian else [x]
+    return ca.Function("rk4_step", [xi, u], outs)
+
+
+@dataclass(frozen=True)
+class EKFSettings:
+    """Noise levels the filter assumes.
+
+    Attributes
+    ----------
+    sigma_acc : float
+        Acceleration uncertainty (rad/s^2) of the model on each axis.
+    camera_noise : float
+        Std of the measured ball-centre position (m).
+    encoder_counts : int
+        Counts per revolution of the frame encoder.
+    """
+
+    sigma_acc: float = 0.5
+    camera_noise: float = 5e-4
+    encoder_counts: int = 8192
+
+
+class LatencyEKF:
+    """Extended Kalman filter with fixed-lag replay for delayed camera frames.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        The controller's model.
+    h : float
+        Control period (s).
+    latency_steps : int
+        Camera latency in control periods.
+    settings : EKFSettings
+    xi0 : ndarray, shape (4,)
+        Initial estimate (internal coordinates); ``p0`` its covariance.
+    """
+
+    def __init__(
+        self,
+        dynamics: Dynamics,
+        h: float,
+        latency_steps: int,
+        settings: EKFSettings,
+        xi0: FloatArray,
+        p0: FloatArray,
+    ) -> None:
+        self.dynamics = dynamics
+        self.settings = settings
+        self.step_fn = rk4_step_function(dynamics, h, 2, jacobian=True)
+        s2 = settings.sigma_acc**2
+        self.q = np.diag([s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h])
+        q_enc = 2 * math.pi / settings.encoder_counts
+        self.r_enc = q_enc**2 / 12
+        geo = dynamics.sym.geo
+        self.f_cam = ca.Function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
+        self.x = np.asarray(xi0, dtype=float).copy()
+        self.p = np.asarray(p0, dtype=float).copy()
+        # (x_post, P_post, u applied after, encoder reading) per step, newest last.
+        self.history: deque[tuple[FloatArray, FloatArray, float, float]] = deque(
+            maxlen=latency_steps + 2
+        )
+
+    def _predict(self, x: FloatArray, p: FloatArray, u: float) -> tuple[FloatArray, FloatArray]:
+        xn, jac = self.step_fn(x, u)
+        f = np.asarray(jac)
+        return np.asarray(xn).ravel(), f @ p @ f.T + self.q
+
+    def _update_scalar(
+        self, x: FloatArray, p: FloatArray, h_row: FloatArray, innov: float, r: float
+    ) -> tuple[FloatArray, FloatArray]:
+        ph = p @ h_row
+        s = float(h_row @ ph) + r
+        k = ph / s
+        x = x + k * innov
+        ikh = np.eye(4) - np.outer(k, h_row)
+        p = ikh @ p @ ikh.T + r * np.outer(k, k)  # Joseph form: stays symmetric, PD
+        return x, p
+
+    def _encoder(
+        self, x: FloatArray, p: FloatArray, theta_meas: float
+    ) -> tuple[FloatArray, FloatArray]:
+        return self._update_scalar(x, p, np.array([1.0, 0, 0, 0]), theta_meas - x[0], self.r_enc)
+
+    def step(self, u_prev: float, theta_meas: float) -> FloatArray:
+        """Predict over the last period (torque ``u_prev``) and apply the encoder reading."""
+        if self.history:
+            self.history[-1] = (*self.history[-1][:2], u_prev, self.history[-1][3])
+        x, p = self._predict(self.x, self.p, u_prev)
+        x, p = self._encoder(x, p, theta_meas)
+        self.x, self.p = x, p
+        self.history.append((x.copy(), p.copy(), math.nan, theta_meas))
+        return self.x
+
+    def camera(
+        self, steps_ago: int, ball_world: FloatArray, theta_enc_at_capture: float
+    ) -> FloatArray:
+        """Apply a frame captured ``steps_ago`` control periods ago; returns the new estimate."""
+        if steps_ago >= len(self.history):
+            return self.x  # older than the buffer: drop it
+        idx = len(self.history) - 1 - steps_ago
+        x, p, _, _ = self.history[idx]
+        c, s = math.cos(theta_enc_at_capture), math.sin(theta_enc_at_capture)
+        bx = c * ball_world[0] + s * ball_world[1]
+        by = -s * ball_world[0] + c * ball_world[1]
+        g, gp, rho = (float(v) for v in self.f_cam(x[1]))
+        meas = math.atan2(bx, by)
+        innov = math.remainder(meas - g, 2 * math.pi)
+        r = (self.settings.camera_noise / rho) ** 2
+        x, p = self._update_scalar(x, p, np.array([0.0, gp, 0, 0]), innov, r)
+        self.history[idx] = (x.copy(), p.copy(), self.history[idx][2], self.history[idx][3])
+        for j in range(idx + 1, len(self.history)):
+            u_before = self.history[j - 1][2]
+            x, p = self._predict(x, p, u_before)
+            x, p = self._encoder(x, p, self.history[j][3])
+            self.history[j] = (x.copy(), p.copy(), self.history[j][2], self.history[j][3])
+        self.x, self.p = x, p
+        return self.x

@@ -1,0 +1,328 @@
+"""A realistic closed loop: sampled control, camera and encoder, observer, friction,
+torque limit and model mismatch.
+
+Each part is off by default (the ideal loop); :meth:`LoopOptions.realistic` turns them
+all on with the hardware values of ``docs/stabilization.md``:
+
+=====================  ==================  ====================================
+part                   option              realistic default
+=====================  ==================  ====================================
+sampled control, ZOH   ``control_rate``    1000 Hz
+camera                 ``camera_rate``     120 Hz, ``camera_latency`` 8 ms,
+                                           ``camera_noise`` 0.5 mm (std)
+frame encoder          ``encoder_counts``  8192 counts per revolution
+torque saturation      ``torque_limit``    0.1 N m
+axle friction          ``coulomb``         2 mN m, ``viscous`` 0 N m s
+model mismatch         ``mismatch``        5 % on ball mass, J_f, ball radius
+=====================  ==================  ====================================
+
+The plant is integrated with RK4 (4 substeps per control period) under zero-order
+hold. Camera frames are time-stamped on the controller's clock: a capture happens at
+the first control tick at or after ``n / camera_rate``, so frames come every 8 or 9 ms
+and on average at 120 Hz. Contact and slip are checked at every control tick (1 ms
+resolution), not by root finding.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from butterfly_robot._version import __version__
+from butterfly_robot.control.controller import TransverseController
+from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.model.robot import Robot
+from butterfly_robot.simulation.results import Event, SimulationResult
+from butterfly_robot.simulation.simulator import _params_dict
+
+__all__ = ["LoopOptions", "Mismatch", "simulate_closed_loop"]
+
+FloatArray = NDArray[np.float64]
+
+#: RK4 substeps of the plant per control period.
+PLANT_SUBSTEPS = 4
+#: Smoothing velocity of the Coulomb friction model (rad/s).
+FRICTION_SMOOTHING = 1e-2
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """Relative error of the plant with respect to the controller's model (0.05 = +5 %)."""
+
+    ball_mass: float = 0.0
+    frame_inertia: float = 0.0
+    ball_radius: float = 0.0
+
+    def apply(self, robot: Robot) -> Robot:
+        if self.ball_mass == self.frame_inertia == self.ball_radius == 0.0:
+            return robot
+        return Robot(
+            robot.params.perturbed(
+                ball_mass=self.ball_mass,
+                frame_inertia=self.frame_inertia,
+                ball_radius=self.ball_radius,
+            )
+        )
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """The closed loop's imperfections; ``None`` or 0 switches a part off.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time (s).
+    control_rate : float
+        Controller rate (Hz); the loop is always sampled (ZOH) in this simulator.
+    camera_rate, camera_latency, camera_noise : float or None
+        Camera frames per second, delay (s), position noise std (m). ``None``: the
+        controller sees the true state (no observer).
+    encoder_counts : int or None
+        Frame encoder resolution; ``None``: exact ``theta``.
+    torque_limit : float or None
+        Saturation (N m).
+    coulomb, viscous : float
+        Axle friction of the plant (N m, N m s).
+    mismatch : Mismatch
+    mu : float or None
+        Friction coefficient for the slip check.
+    sigma_acc : float
+        Acceleration uncertainty assumed by the observer (rad/s^2).
+    sample_dt : float
+        Spacing of stored samples (s).
+    seed : int
+        Seed of the random generator (camera noise).
+    progress : callable or None
+        ``progress(t, duration)`` about every 0.5 s of wall time.
+    """
+
+    duration: float = 20.0
+    control_rate: float = 1000.0
+    camera_rate: float | None = None
+    camera_latency: float = 0.0
+    camera_noise: float = 0.0
+    encoder_counts: int | None = None
+    torque_limit: float | None = None
+    coulomb: float = 0.0
+    viscous: float = 0.0
+    mismatch: Mismatch = field(default_factory=Mismatch)
+    mu: float | None = None
+    sigma_acc: float = 0.5
+    sample_dt: float = 0.01
+    seed: int = 0
+    progress: Callable[[float, float], None] | None = None
+
+    @classmethod
+    def realistic(cls, **overrides: Any) -> LoopOptions:
+        """All imperfections on, with the hardware values (see the module doc)."""
+        base: dict[str, Any] = {
+            "control_rate": 1000.0,
+            "camera_rate": 120.0,
+            "camera_latency": 0.008,
+            "camera_noise": 0.5e-3,
+            "encoder_counts": 8192,
+            "torque_limit": 0.1,
+            "coulomb": 2e-3,
+            "viscous": 0.0,
+            "mismatch": Mismatch(0.05, 0.05, 0.05),
+        }
+        base.update(overrides)
+        return cls(**base)
+
+    def __post_init__(self) -> None:
+        for key in ("duration", "control_rate", "sample_dt", "sigma_acc"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"`{key}` must be a finite number > 0, got {v!r}")
+        for key in ("camera_latency", "camera_noise", "coulomb", "viscous"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"`{key}` must be a finite number >= 0, got {v!r}")
+        if self.camera_rate is not None and not (0 < self.camera_rate <= self.control_rate):
+            raise ValueError(
+                f"`camera_rate` must be in (0, control_rate = {self.control_rate}], "
+                f"got {self.camera_rate!r}"
+            )
+        if self.encoder_counts is not None and self.encoder_counts < 4:
+            raise ValueError(f"`encoder_counts` must be >= 4, got {self.encoder_counts!r}")
+        if self.torque_limit is not None and not self.torque_limit > 0:
+            raise ValueError(f"`torque_limit` must be > 0, got {self.torque_limit!r}")
+
+    def describe(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("progress")
+        return d
+
+
+def simulate_closed_loop(
+    robot: Robot,
+    controller: TransverseController,
+    x0: ArrayLike,
+    options: LoopOptions | None = None,
+) -> SimulationResult:
+    """Run the sampled closed loop from the public plant state ``x0``.
+
+    ``robot`` is the controller's (nominal) model; the plant is
+    ``options.mismatch.apply(robot)``. Returns a :class:`SimulationResult` whose
+    status is ``completed``, ``contact_lost``, ``slipped`` or ``failed``; its metadata
+    records whether the ball rolled one way throughout (``rolled_one_way``) and the
+    largest transverse error over the last second.
+    """
+    opts = options if options is not None else LoopOptions()
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (4,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"`x0` must be 4 finite numbers, got {x0!r}")
+    rng = np.random.default_rng(opts.seed)
+    plant = opts.mismatch.apply(robot)
+    h = 1.0 / opts.control_rate
+    plant_step = rk4_step_function(
+        plant.dynamics,
+        h,
+        PLANT_SUBSTEPS,
+        coulomb=opts.coulomb,
+        viscous=opts.viscous,
+        smoothing=FRICTION_SMOOTHING,
+    )
+    pd = plant.dynamics
+    import casadi as ca
+
+    f_out = ca.Function(
+        "plant_out",
+        [pd.sym.xi, pd.sym.u],
+        [pd.sym.normal_force, pd.sym.friction_force, pd.sym.energy, pd.sym.geo.g, pd.sym.world_pos],
+    )
+    nominal = robot.dynamics
+    xi = pd.to_internal(x0)
+    n_steps = int(round(opts.duration * opts.control_rate))
+    observe = opts.camera_rate is not None
+    latency_steps = int(round(opts.camera_latency * opts.control_rate))
+    ekf = None
+    if observe:
+        xi_hat0 = nominal.to_internal(x0)
+        p0 = np.diag([1e-8, 1e-6, 1e-4, 1e-2])
+        ekf = LatencyEKF(
+            nominal,
+            h,
+            latency_steps,
+            EKFSettings(opts.sigma_acc, max(opts.camera_noise, 1e-6), opts.encoder_counts or 2**24),
+            xi_hat0,
+            p0,
+        )
+    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
+    next_frame = 0.0
+    pending: list[tuple[int, FloatArray, float]] = []  # (arrival step, ball world pos, theta_enc)
+    theta_enc_hist: dict[int, float] = {}
+    every = max(1, int(round(opts.sample_dt * opts.control_rate)))
+    rows: list[tuple[float, FloatArray, float, float, float, float]] = []
+    status, message = "completed", f"ran the full {opts.duration:g} s"
+    events: list[Event] = []
+    u = 0.0
+    rolled_one_way = True
+    direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
+    start = time.perf_counter()
+    last_report = start
+    xi_ctrl = nominal.to_internal(x0)
+    for k in range(n_steps + 1):
+        t = k * h
+        # Sensors at tick k.
+        theta_enc = math.floor(xi[0] / enc_q + 0.5) * enc_q if enc_q else float(xi[0])
+        fn, fs, energy, varphi, pos = f_out(xi, u)
+        fn, fs = float(fn), float(fs)
+        if k % every == 0 or k == n_steps:
+            rows.append((t, xi.copy(), float(varphi), u, fn, fs, float(energy)))  # type: ignore[arg-type]
+        if k > 0:
+            lost = fn <= 0
+            slip = opts.mu is not None and abs(fs) > opts.mu * fn
+            if lost or slip or not np.all(np.isfinite(xi)):
+                kind = "contact_lost" if lost else ("slipped" if slip else "failed")
+                status = kind
+                message = {
+                    "contact_lost": "the ball left the frame (F_n <= 0)",
+                    "slipped": f"the ball slipped (|F_s| > mu F_n, mu = {opts.mu})",
+                    "failed": "the state became non-finite",
+                }[kind] + f" at t = {t:.4f} s (control-tick resolution)"
+                state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
+                events.append(Event(kind, t, state))
+                if rows[-1][0] != t:
+                    rows.append((t, xi.copy(), float(varphi), u, fn, fs, float(energy)))  # type: ignore[arg-type]
+                break
+            if xi[3] * direction <= 0:
+                rolled_one_way = False
+        if k == n_steps:
+            break
+        # Estimate.
+        if ekf is not None:
+            if k > 0:
+                ekf.step(u, theta_enc)
+            theta_enc_hist[k] = theta_enc
+            if t >= next_frame - 1e-12:
+                noisy = np.asarray(pos).ravel() + rng.normal(0.0, opts.camera_noise, 2)
+                pending.append((k + latency_steps, noisy, theta_enc))
+                next_frame += 1.0 / float(opts.camera_rate)  # type: ignore[arg-type]
+            while pending and pending[0][0] <= k:
+                arrival, ball, th_c = pending.pop(0)
+                ekf.camera(k - (arrival - latency_steps), ball, th_c)
+            theta_enc_hist.pop(k - latency_steps - 3, None)
+            xi_ctrl = ekf.x
+        else:
+            xi_ctrl = xi.copy()
+            if enc_q:
+                xi_ctrl[0] = theta_enc
+            if plant is not robot:
+                # The controller's geometry differs: it sees the true varphi, mapped to its phi.
+                xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
+        u = controller.torque_internal(t, xi_ctrl)
+        if not math.isfinite(u):
+            u = 0.0
+        if opts.torque_limit is not None:
+            u = min(max(u, -opts.torque_limit), opts.torque_limit)
+        xi = np.asarray(plant_step(xi, u)).ravel()
+        if opts.progress is not None:
+            now = time.perf_counter()
+            if now - last_report > 0.5:
+                last_report = now
+                opts.progress(t, opts.duration)
+    wall = time.perf_counter() - start
+    ts = np.array([r[0] for r in rows])
+    xis = np.array([r[1] for r in rows])
+    states = xis.copy()
+    states[:, 1] = np.array([r[2] for r in rows])
+    u_arr = np.array([r[3] for r in rows])
+    xi_nominal = states.copy()
+    xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(states[:, 1])
+    x_perp = controller.transverse_internal(xi_nominal)
+    last_second = ts >= ts[-1] - 1.0
+    meta = {
+        "package_version": __version__,
+        "parameters": _params_dict(robot),
+        "plant_parameters": _params_dict(plant),
+        "controller": controller.describe(),
+        "loop": opts.describe(),
+        "rolled_one_way": rolled_one_way,
+        "transverse_error_final": x_perp[-1].tolist(),
+        "transverse_error_last_second_max": np.max(np.abs(x_perp[last_second]), axis=0).tolist(),
+        "control_ticks": k,
+    }
+    return SimulationResult(
+        status=status,
+        message=message,
+        t=ts,
+        states=states,
+        u=u_arr,
+        normal_force=np.array([r[4] for r in rows]),
+        friction_force=np.array([r[5] for r in rows]),
+        energy=np.array([r[6] for r in rows]),
+        vhc_error=x_perp[:, 0],
+        iom_error=x_perp[:, 2],
+        events=tuple(events),
+        rhs_evaluations=k * PLANT_SUBSTEPS * 4,
+        wall_time=wall,
+        metadata=meta,
+    )
