@@ -7,6 +7,8 @@ Layout (units SI, every key optional; defaults are the thesis' Table 4.1)::
     [environment] gravity
     [vhc]         family = "sine" | "fourier" | "atan", family keys
     [launch]      varphi, varphi_dot
+    [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights)
+    [loop]        realistic-loop parts, each switched on by its key
 
 If ``ball.mass`` or ``ball.radius`` is given without ``ball.inertia`` the inertia
 is a thin shell, ``2/3 m R_b^2``, and :attr:`RobotConfig.notes` says so.
@@ -28,7 +30,7 @@ from butterfly_robot.model.parameters import BallParameters, RobotParameters, th
 from butterfly_robot.model.shapes import shape_from_config
 from butterfly_robot.planning.vhc import VHC, SineVHC, vhc_from_config
 
-__all__ = ["LaunchState", "RobotConfig", "load_config", "save_config"]
+__all__ = ["ControlSettings", "LaunchState", "RobotConfig", "load_config", "save_config"]
 
 _TABLES: dict[str, tuple[str, ...]] = {
     "ball": ("mass", "radius", "half_gap", "inertia"),
@@ -36,6 +38,23 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "environment": ("gravity",),
     "vhc": ("family", "c", "coefficients", "k0", "k"),
     "launch": ("varphi", "varphi_dot"),
+    "control": ("q", "r"),
+    # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
+    "loop": (
+        "control_rate_hz",
+        "camera_rate_hz",
+        "camera_latency_s",
+        "camera_noise_m",
+        "encoder_counts",
+        "torque_limit_Nm",
+        "coulomb_friction_Nm",
+        "viscous_friction_Nms",
+        "mismatch_ball_mass",
+        "mismatch_frame_inertia",
+        "mismatch_ball_radius",
+        "observer_sigma_acc",
+        "seed",
+    ),
 }
 
 
@@ -54,6 +73,26 @@ class LaunchState:
 
 
 @dataclass(frozen=True)
+class ControlSettings:
+    """Weights of the stabilizing controller: ``q`` on ``x_perp = (y, y_dot, I)``, ``r`` on v."""
+
+    q: tuple[float, float, float] = (10.0, 1.0, 1.0)
+    r: float = 1.0
+
+    def __post_init__(self) -> None:
+        q = self.q
+        if not isinstance(q, list | tuple) or len(q) != 3:
+            raise ConfigError(f"`control.q` must be a list of 3 numbers >= 0, got {q!r}")
+        for i, v in enumerate(q):
+            if not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"`control.q[{i}]` must be a finite number >= 0, got {v!r}")
+        object.__setattr__(self, "q", tuple(float(v) for v in q))
+        r = self.r
+        if not isinstance(r, int | float) or not math.isfinite(r) or r <= 0:
+            raise ConfigError(f"`control.r` must be a finite number > 0, got {r!r}")
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """A whole study configuration.
 
@@ -62,6 +101,9 @@ class RobotConfig:
     params : RobotParameters
     vhc : VHC
     launch : LaunchState
+    control : ControlSettings
+    loop : dict
+        The ``[loop]`` table as given (keys of the realistic loop that are switched on).
     notes : tuple of str
         Facts the user should see (e.g. "ball inertia computed as a thin shell").
     """
@@ -69,6 +111,8 @@ class RobotConfig:
     params: RobotParameters = field(default_factory=RobotParameters)
     vhc: VHC = field(default_factory=SineVHC)
     launch: LaunchState = field(default_factory=LaunchState)
+    control: ControlSettings = field(default_factory=ControlSettings)
+    loop: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
 
     @classmethod
@@ -115,7 +159,14 @@ class RobotConfig:
         )
         vhc = vhc_from_config(dict(data.get("vhc", {})))
         launch = LaunchState(**data.get("launch", {}))
-        return cls(params=params, vhc=vhc, launch=launch, notes=tuple(notes))
+        control = ControlSettings(**data.get("control", {}))
+        loop = dict(data.get("loop", {}))
+        for key, value in loop.items():
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise ConfigError(f"`loop.{key}` must be a number, got {value!r}")
+        return cls(
+            params=params, vhc=vhc, launch=launch, control=control, loop=loop, notes=tuple(notes)
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The TOML document that rebuilds this configuration."""
@@ -131,6 +182,8 @@ class RobotConfig:
             "environment": {"gravity": p.gravity},
             "vhc": self.vhc.to_config(),
             "launch": {"varphi": self.launch.varphi, "varphi_dot": self.launch.varphi_dot},
+            "control": {"q": list(self.control.q), "r": self.control.r},
+            **({"loop": dict(self.loop)} if self.loop else {}),
         }
 
 

@@ -11,7 +11,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "atomic_write_json", "atomic_write_text", "prepare_output_dir"]
+__all__ = [
+    "atomic_write",
+    "atomic_write_json",
+    "atomic_write_text",
+    "check_output_dir",
+    "write_folder",
+]
 
 
 def atomic_write(path: Path, writer: Callable[[IO[bytes]], None]) -> None:
@@ -45,14 +51,8 @@ def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
-def prepare_output_dir(path: Path, *, force: bool) -> Path:
-    """Create ``path``; refuse a non-empty existing folder unless ``force``.
-
-    Raises
-    ------
-    FileExistsError
-        ``path`` exists, is not empty and ``force`` is False.
-    """
+def check_output_dir(path: Path, *, force: bool) -> None:
+    """Raise ``FileExistsError`` if ``path`` is a file, or a non-empty folder without ``force``."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise FileExistsError(f"output path {str(path)!r} exists and is not a folder")
@@ -60,5 +60,29 @@ def prepare_output_dir(path: Path, *, force: bool) -> Path:
         raise FileExistsError(
             f"output folder {str(path)!r} exists and is not empty; pass --force to overwrite"
         )
-    path.mkdir(parents=True, exist_ok=True)
+
+
+def write_folder(path: Path, writer: Callable[[Path], None], *, force: bool) -> Path:
+    """Fill a folder atomically: ``writer(tmp)`` fills a fresh sibling, which then
+    replaces ``path``. A failure leaves neither a half-filled ``path`` nor the sibling.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists, is not empty and ``force`` is False (checked before any work).
+    """
+    import shutil
+
+    path = Path(path)
+    check_output_dir(path, force=force)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        writer(tmp)
+        if path.exists():
+            shutil.rmtree(path)
+        tmp.rename(path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return path

@@ -1,38 +1,68 @@
-"""The ``simulate`` sub-command."""
+"""The ``simulate``, ``stabilize`` and ``robustness`` sub-commands."""
 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-CONTROLLERS = ("none", "feedforward")
+CONTROLLERS = ("none", "feedforward", "stabilizing")
 
 
 class _Progress:
     """Progress on stderr, shown only once a run has taken more than a second."""
 
-    def __init__(self) -> None:
+    def __init__(self, label: str = "simulating") -> None:
         self.shown = False
+        self.label = label
 
-    def __call__(self, t: float, duration: float) -> None:
+    def __call__(self, done: float, total: float) -> None:
         self.shown = True
-        print(f"\rsimulating: t = {t:8.3f} / {duration:g} s", end="", file=sys.stderr, flush=True)
+        print(f"\r{self.label}: {done:8.3f} / {total:g}", end="", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.shown:
             print(file=sys.stderr)
 
 
-def _cmd_simulate(args: argparse.Namespace) -> int:
+def _print(summary: dict[str, Any], as_json: bool) -> None:
     from butterfly_robot.cli.main import _print_json
+
+    if as_json:
+        _print_json(summary)
+        return
+    for k, v in summary.items():
+        print(f"  {k:<34} {v:.6g}" if isinstance(v, float) else f"  {k:<34} {v}")
+
+
+_LOOP_FLAGS = {
+    "control_rate": "control_rate",
+    "camera_rate": "camera_rate",
+    "camera_latency": "camera_latency",
+    "camera_noise": "camera_noise",
+    "encoder_counts": "encoder_counts",
+    "saturation": "torque_limit",
+    "coulomb": "coulomb",
+    "viscous": "viscous",
+    "sigma_acc": "sigma_acc",
+    "seed": "seed",
+}
+
+
+def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from butterfly_robot.simulation.closed_loop import Mismatch
+
+    kw = {field: getattr(args, flag) for flag, field in _LOOP_FLAGS.items()}
+    if args.mismatch is not None:
+        kw["mismatch"] = Mismatch(args.mismatch, args.mismatch, args.mismatch)
+    return {k: v for k, v in kw.items() if v is not None}
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
-    from butterfly_robot.model import Robot
-    from butterfly_robot.planning import ReducedDynamics
+    from butterfly_robot.io import check_output_dir, write_folder
     from butterfly_robot.simulation import (
         FeedForward,
         SimulationOptions,
@@ -42,66 +72,174 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     )
 
     cfg = load_config(args.config)
-    out_dir = None
     if args.out:
-        out_dir = Path(args.out)
-        if out_dir.exists() and any(out_dir.iterdir()) and not args.force:
-            raise FileExistsError(
-                f"output folder {str(out_dir)!r} exists and is not empty; pass --force to overwrite"
-            )
-    robot = Robot(cfg.params)
-    reduced = ReducedDynamics(robot.dynamics, cfg.vhc)
-    controller = FeedForward(reduced) if args.controller == "feedforward" else ZeroTorque()
+        check_output_dir(Path(args.out), force=args.force)
     progress = _Progress() if (not args.json or args.progress) else None
-    opts = SimulationOptions(
-        duration=args.duration,
-        rtol=args.rtol,
-        atol=args.rtol,
-        mu=args.mu,
-        torque_limit=args.torque_limit,
-        check_contact=not args.no_contact_check,
-        progress=progress,
-    )
-    x0 = on_constraint(reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
-    result = simulate(robot, controller, x0, opts, reduced=reduced)
+    overrides = _loop_overrides(args)
+    sampled = args.realistic or bool(overrides) or bool(cfg.loop)
+    controller: Any
+    if args.controller == "stabilizing":
+        from butterfly_robot.control import stabilizer_from_config
+
+        stab = stabilizer_from_config(cfg)
+        robot, reduced, controller = stab.robot, stab.reduced, stab.controller
+    else:
+        if sampled:
+            raise ValueError(
+                "the realistic loop (--realistic and its flags) needs --controller stabilizing"
+            )
+        from butterfly_robot.model import Robot
+        from butterfly_robot.planning import ReducedDynamics
+
+        robot = Robot(cfg.params)
+        reduced = ReducedDynamics(robot.dynamics, cfg.vhc)
+        controller = FeedForward(reduced) if args.controller == "feedforward" else ZeroTorque()
+    x0 = on_constraint(reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + args.speed_error))
+    x0[0] += args.theta_error
+    if sampled:
+        from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+
+        opts = loop_options(
+            cfg.loop,
+            realistic=args.realistic,
+            duration=args.duration,
+            mu=args.mu,
+            progress=progress,
+            **overrides,
+        )
+        result = simulate_closed_loop(robot, controller, x0, opts)
+    else:
+        sim_opts = SimulationOptions(
+            duration=args.duration,
+            rtol=args.rtol,
+            atol=args.rtol,
+            mu=args.mu,
+            torque_limit=args.torque_limit,
+            check_contact=not args.no_contact_check,
+            progress=progress,
+        )
+        result = simulate(robot, controller, x0, sim_opts, reduced=reduced)
     if progress is not None:
         progress.close()
     summary = result.summary()
     summary.pop("events")
-    if out_dir is not None:
-        # Write into a fresh sibling folder, then move it into place: a failed write
-        # never leaves a half-filled output folder.
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-        try:
-            result.save(tmp, "run")
-            if out_dir.exists():
-                shutil.rmtree(out_dir)
-            tmp.rename(out_dir)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-    if args.json:
-        _print_json(summary)
-    else:
-        for k, v in summary.items():
-            print(f"  {k:<32} {v:.6g}" if isinstance(v, float) else f"  {k:<32} {v}")
-        if out_dir is not None:
-            print(f"wrote {out_dir}/run.csv, run.npz, run.json")
+    if args.controller == "stabilizing":
+        xi = robot.dynamics.to_internal(result.states[-1])
+        summary["transverse_error_final"] = stab.controller.transverse_internal(xi).tolist()
+        if "rolled_one_way" in result.metadata:
+            summary["rolled_one_way"] = result.metadata["rolled_one_way"]
+    if args.out:
+
+        def write(folder: Path) -> None:
+            result.save(folder, "run")
+
+        write_folder(Path(args.out), write, force=args.force)
+    _print(summary, args.json)
+    if args.out and not args.json:
+        print(f"wrote {args.out}/run.csv, run.npz, run.json")
     return 0 if result.success else 1
 
 
+def _cmd_stabilize(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.control import stabilizer_from_config
+
+    stab = stabilizer_from_config(load_config(args.config))
+    _print(stab.design.summary(), args.json)
+    return 0 if stab.design.stable else 1
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+
+    cfg = load_config(args.config)
+    spec = RobustnessSpec(
+        runs=args.runs,
+        seed=args.seed,
+        duration=args.duration,
+        theta_error=args.theta_error,
+        speed_error=args.speed_error,
+        mismatch=args.mismatch,
+        mu=args.mu,
+    )
+    progress = _Progress("runs") if (not args.json or args.progress) else None
+    res = run_robustness(cfg, spec, progress=progress)
+    if progress is not None:
+        progress.close()
+    _print(res.summary(), args.json)
+    return 0
+
+
 def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Add ``simulate``."""
+    """Add ``simulate``, ``stabilize`` and ``robustness``."""
     p = sub.add_parser("simulate", help="simulate the full robot")
     common(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="feedforward")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds (default 5)")
     p.add_argument("--rtol", type=float, default=1e-9, help="integrator tolerance (default 1e-9)")
     p.add_argument("--mu", type=float, default=None, help="friction coefficient for the slip check")
-    p.add_argument("--torque-limit", type=float, default=None, metavar="NM")
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="end the run when |u| reaches it (ideal loop)",
+    )
     p.add_argument("--no-contact-check", action="store_true", help="do not stop when F_n <= 0")
+    p.add_argument(
+        "--theta-error",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="initial error of theta off the VHC",
+    )
+    p.add_argument(
+        "--speed-error",
+        type=float,
+        default=0.0,
+        metavar="REL",
+        help="relative error of the launch speed",
+    )
+    g = p.add_argument_group("realistic loop (with --controller stabilizing)")
+    g.add_argument(
+        "--realistic",
+        action="store_true",
+        help="camera, encoder, observer, friction, saturation and 5%% mismatch",
+    )
+    g.add_argument("--control-rate", type=float, metavar="HZ")
+    g.add_argument("--camera-rate", type=float, metavar="HZ")
+    g.add_argument("--camera-latency", type=float, metavar="S")
+    g.add_argument("--camera-noise", type=float, metavar="M")
+    g.add_argument("--encoder-counts", type=int, metavar="N")
+    g.add_argument("--saturation", type=float, metavar="NM", help="torque saturation")
+    g.add_argument("--coulomb", type=float, metavar="NM", help="axle Coulomb friction")
+    g.add_argument("--viscous", type=float, metavar="NMS", help="axle viscous friction")
+    g.add_argument(
+        "--mismatch",
+        type=float,
+        metavar="REL",
+        help="plant ball mass, J_f and ball radius off by this fraction",
+    )
+    g.add_argument("--sigma-acc", type=float, metavar="RAD_S2", help="observer model uncertainty")
+    g.add_argument("--seed", type=int, help="seed of the camera noise")
     p.add_argument("--out", metavar="DIR", help="write run.csv, run.npz, run.json into DIR")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("stabilize", help="transverse linearization and periodic Riccati design")
+    common(p)
+    p.set_defaults(func=_cmd_stabilize)
+
+    p = sub.add_parser("robustness", help="Monte-Carlo study of the realistic stabilized loop")
+    common(p)
+    p.add_argument("--runs", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=20.0, metavar="S")
+    p.add_argument("--theta-error", type=float, default=0.02, metavar="RAD")
+    p.add_argument("--speed-error", type=float, default=0.02, metavar="REL")
+    p.add_argument("--mismatch", type=float, default=0.05, metavar="REL")
+    p.add_argument("--mu", type=float, default=0.6)
+    p.add_argument("--progress", action="store_true", help="show progress even with --json")
+    p.set_defaults(func=_cmd_robustness)

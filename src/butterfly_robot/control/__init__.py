@@ -1,0 +1,64 @@
+"""Orbital stabilization: transverse linearization, periodic Riccati, controllers, observer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from butterfly_robot.control.controller import (
+    StabilizationDesign,
+    TransverseController,
+    design_stabilization,
+)
+from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.control.riccati import (
+    RiccatiSolution,
+    floquet_multipliers,
+    solve_periodic_riccati,
+)
+from butterfly_robot.control.transverse import TransverseLinearization, monodromy
+from butterfly_robot.model.robot import Robot
+from butterfly_robot.planning.reduced import ReducedDynamics
+
+if TYPE_CHECKING:
+    from butterfly_robot.config import RobotConfig
+
+__all__ = [
+    "EKFSettings",
+    "LatencyEKF",
+    "RiccatiSolution",
+    "StabilizationDesign",
+    "Stabilizer",
+    "TransverseController",
+    "TransverseLinearization",
+    "design_stabilization",
+    "floquet_multipliers",
+    "monodromy",
+    "rk4_step_function",
+    "solve_periodic_riccati",
+    "stabilizer_from_config",
+]
+
+
+@dataclass(frozen=True)
+class Stabilizer:
+    """Everything the stabilized runs need, built from one configuration."""
+
+    robot: Robot
+    reduced: ReducedDynamics
+    design: StabilizationDesign
+    controller: TransverseController
+
+
+def stabilizer_from_config(config: RobotConfig) -> Stabilizer:
+    """Robot, VHC, transverse design and controller for ``config``'s orbit and weights."""
+    robot = Robot(config.params)
+    reduced = ReducedDynamics(robot.dynamics, config.vhc)
+    design = design_stabilization(
+        reduced,
+        config.launch.varphi,
+        config.launch.varphi_dot,
+        q=config.control.q,
+        r=config.control.r,
+    )
+    return Stabilizer(robot, reduced, design, TransverseController(design))

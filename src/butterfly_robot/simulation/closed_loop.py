@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -41,7 +42,7 @@ from butterfly_robot.model.robot import Robot
 from butterfly_robot.simulation.results import Event, SimulationResult
 from butterfly_robot.simulation.simulator import _params_dict
 
-__all__ = ["LoopOptions", "Mismatch", "simulate_closed_loop"]
+__all__ = ["LOOP_KEYS", "LoopOptions", "Mismatch", "loop_options", "simulate_closed_loop"]
 
 FloatArray = NDArray[np.float64]
 
@@ -161,6 +162,76 @@ class LoopOptions:
         return d
 
 
+#: ``[loop]`` config keys (units in the names) -> :class:`LoopOptions` fields.
+LOOP_KEYS = {
+    "control_rate_hz": "control_rate",
+    "camera_rate_hz": "camera_rate",
+    "camera_latency_s": "camera_latency",
+    "camera_noise_m": "camera_noise",
+    "encoder_counts": "encoder_counts",
+    "torque_limit_Nm": "torque_limit",
+    "coulomb_friction_Nm": "coulomb",
+    "viscous_friction_Nms": "viscous",
+    "observer_sigma_acc": "sigma_acc",
+    "seed": "seed",
+}
+_MISMATCH_KEYS = {
+    "mismatch_ball_mass": "ball_mass",
+    "mismatch_frame_inertia": "frame_inertia",
+    "mismatch_ball_radius": "ball_radius",
+}
+
+
+def loop_options(
+    table: dict[str, Any] | None = None, *, realistic: bool = False, **overrides: Any
+) -> LoopOptions:
+    """:class:`LoopOptions` from a ``[loop]`` table, then keyword ``overrides``.
+
+    With ``realistic=True`` every part starts at its realistic default; otherwise only
+    the parts named in ``table`` or ``overrides`` are on.
+    """
+    kw: dict[str, Any] = {}
+    base = LoopOptions.realistic() if realistic else LoopOptions()
+    mm = asdict(base.mismatch)
+    for key, value in (table or {}).items():
+        if key in LOOP_KEYS:
+            kw[LOOP_KEYS[key]] = int(value) if key in ("encoder_counts", "seed") else value
+        elif key in _MISMATCH_KEYS:
+            mm[_MISMATCH_KEYS[key]] = float(value)
+        else:
+            raise ValueError(f"unknown key `loop.{key}`")
+    if "mismatch" in overrides:
+        mm = asdict(overrides.pop("mismatch"))
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    if realistic:
+        return LoopOptions.realistic(mismatch=Mismatch(**mm), **kw)
+    return LoopOptions(mismatch=Mismatch(**mm), **kw)
+
+
+@dataclass
+class _Recorder:
+    """Stored samples of the run (explicit state of the loop, one list per series)."""
+
+    t: list[float] = field(default_factory=list)
+    xi: list[FloatArray] = field(default_factory=list)
+    varphi: list[float] = field(default_factory=list)
+    u: list[float] = field(default_factory=list)
+    fn: list[float] = field(default_factory=list)
+    fs: list[float] = field(default_factory=list)
+    energy: list[float] = field(default_factory=list)
+
+    def add(
+        self, t: float, xi: FloatArray, varphi: float, u: float, fn: float, fs: float, e: float
+    ) -> None:
+        self.t.append(t)
+        self.xi.append(xi.copy())
+        self.varphi.append(varphi)
+        self.u.append(u)
+        self.fn.append(fn)
+        self.fs.append(fs)
+        self.energy.append(e)
+
+
 def simulate_closed_loop(
     robot: Robot,
     controller: TransverseController,
@@ -191,8 +262,6 @@ def simulate_closed_loop(
         smoothing=FRICTION_SMOOTHING,
     )
     pd = plant.dynamics
-    import casadi as ca
-
     f_out = ca.Function(
         "plant_out",
         [pd.sym.xi, pd.sym.u],
@@ -200,9 +269,9 @@ def simulate_closed_loop(
     )
     nominal = robot.dynamics
     xi = pd.to_internal(x0)
-    n_steps = int(round(opts.duration * opts.control_rate))
+    n_steps = round(opts.duration * opts.control_rate)
     observe = opts.camera_rate is not None
-    latency_steps = int(round(opts.camera_latency * opts.control_rate))
+    latency_steps = round(opts.camera_latency * opts.control_rate)
     ekf = None
     if observe:
         xi_hat0 = nominal.to_internal(x0)
@@ -218,9 +287,8 @@ def simulate_closed_loop(
     enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
     next_frame = 0.0
     pending: list[tuple[int, FloatArray, float]] = []  # (arrival step, ball world pos, theta_enc)
-    theta_enc_hist: dict[int, float] = {}
-    every = max(1, int(round(opts.sample_dt * opts.control_rate)))
-    rows: list[tuple[float, FloatArray, float, float, float, float]] = []
+    every = max(1, round(opts.sample_dt * opts.control_rate))
+    rec = _Recorder()
     status, message = "completed", f"ran the full {opts.duration:g} s"
     events: list[Event] = []
     u = 0.0
@@ -233,10 +301,11 @@ def simulate_closed_loop(
         t = k * h
         # Sensors at tick k.
         theta_enc = math.floor(xi[0] / enc_q + 0.5) * enc_q if enc_q else float(xi[0])
-        fn, fs, energy, varphi, pos = f_out(xi, u)
-        fn, fs = float(fn), float(fs)
+        out = f_out(xi, u)
+        fn, fs, energy, varphi = (float(o) for o in out[:4])
+        pos = np.asarray(out[4]).ravel()
         if k % every == 0 or k == n_steps:
-            rows.append((t, xi.copy(), float(varphi), u, fn, fs, float(energy)))  # type: ignore[arg-type]
+            rec.add(t, xi, varphi, u, fn, fs, energy)
         if k > 0:
             lost = fn <= 0
             slip = opts.mu is not None and abs(fs) > opts.mu * fn
@@ -250,8 +319,8 @@ def simulate_closed_loop(
                 }[kind] + f" at t = {t:.4f} s (control-tick resolution)"
                 state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
                 events.append(Event(kind, t, state))
-                if rows[-1][0] != t:
-                    rows.append((t, xi.copy(), float(varphi), u, fn, fs, float(energy)))  # type: ignore[arg-type]
+                if rec.t[-1] != t:
+                    rec.add(t, xi, varphi, u, fn, fs, energy)
                 break
             if xi[3] * direction <= 0:
                 rolled_one_way = False
@@ -261,15 +330,13 @@ def simulate_closed_loop(
         if ekf is not None:
             if k > 0:
                 ekf.step(u, theta_enc)
-            theta_enc_hist[k] = theta_enc
             if t >= next_frame - 1e-12:
-                noisy = np.asarray(pos).ravel() + rng.normal(0.0, opts.camera_noise, 2)
+                noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
                 pending.append((k + latency_steps, noisy, theta_enc))
-                next_frame += 1.0 / float(opts.camera_rate)  # type: ignore[arg-type]
+                next_frame += 1.0 / float(opts.camera_rate or 1.0)
             while pending and pending[0][0] <= k:
                 arrival, ball, th_c = pending.pop(0)
                 ekf.camera(k - (arrival - latency_steps), ball, th_c)
-            theta_enc_hist.pop(k - latency_steps - 3, None)
             xi_ctrl = ekf.x
         else:
             xi_ctrl = xi.copy()
@@ -278,7 +345,7 @@ def simulate_closed_loop(
             if plant is not robot:
                 # The controller's geometry differs: it sees the true varphi, mapped to its phi.
                 xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-        u = controller.torque_internal(t, xi_ctrl)
+        u = float(controller.torque_internal(t, xi_ctrl))
         if not math.isfinite(u):
             u = 0.0
         if opts.torque_limit is not None:
@@ -290,11 +357,9 @@ def simulate_closed_loop(
                 last_report = now
                 opts.progress(t, opts.duration)
     wall = time.perf_counter() - start
-    ts = np.array([r[0] for r in rows])
-    xis = np.array([r[1] for r in rows])
-    states = xis.copy()
-    states[:, 1] = np.array([r[2] for r in rows])
-    u_arr = np.array([r[3] for r in rows])
+    ts = np.array(rec.t)
+    states = np.array(rec.xi)
+    states[:, 1] = np.array(rec.varphi)
     xi_nominal = states.copy()
     xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(states[:, 1])
     x_perp = controller.transverse_internal(xi_nominal)
@@ -315,10 +380,10 @@ def simulate_closed_loop(
         message=message,
         t=ts,
         states=states,
-        u=u_arr,
-        normal_force=np.array([r[4] for r in rows]),
-        friction_force=np.array([r[5] for r in rows]),
-        energy=np.array([r[6] for r in rows]),
+        u=np.array(rec.u),
+        normal_force=np.array(rec.fn),
+        friction_force=np.array(rec.fs),
+        energy=np.array(rec.energy),
         vhc_error=x_perp[:, 0],
         iom_error=x_perp[:, 2],
         events=tuple(events),

@@ -1,0 +1,202 @@
+"""Monte-Carlo robustness of the stabilized orbit.
+
+Each run draws, with its own seed derived from the study's seed: an initial error
+``theta - Theta(varphi0)`` uniform in ``+-theta_error`` (rad), a relative error of
+``varphi_dot0`` uniform in ``+-speed_error``, and a relative plant mismatch of ball mass,
+frame inertia and ball radius, each uniform in ``+-mismatch``. The realistic loop of
+:mod:`butterfly_robot.simulation.closed_loop` runs for ``duration``; a run succeeds if it
+completes without losing contact or slipping and the ball rolls one way throughout.
+
+Runs go through a :class:`concurrent.futures.Executor` (default: a process pool on the
+local cores). Pass any other, e.g. Dask's ``Client(...).get_executor()``, to run on a cluster;
+the work items are plain dictionaries and floats, so they pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["RobustnessResult", "RobustnessRun", "RobustnessSpec", "run_robustness"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RobustnessSpec:
+    """What the study draws (see the module doc). ``loop`` is a ``[loop]`` table."""
+
+    runs: int = 200
+    seed: int = 0
+    duration: float = 20.0
+    theta_error: float = 0.02
+    speed_error: float = 0.02
+    mismatch: float = 0.05
+    mu: float | None = 0.6
+    realistic: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.runs, int) or self.runs < 1:
+            raise ValueError(f"`runs` must be an integer >= 1, got {self.runs!r}")
+        for key in ("duration",):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"`{key}` must be > 0, got {getattr(self, key)!r}")
+        for key in ("theta_error", "speed_error", "mismatch"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"`{key}` must be a finite number >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class RobustnessRun:
+    """One run: what was drawn and how it ended."""
+
+    index: int
+    theta_error: float
+    speed_error: float
+    mismatch: tuple[float, float, float]
+    status: str
+    rolled_one_way: bool
+    t_end: float
+    transverse_error_final: tuple[float, float, float]
+    mu_required: float
+
+    @property
+    def success(self) -> bool:
+        return self.status == "completed" and self.rolled_one_way
+
+
+@dataclass(frozen=True)
+class RobustnessResult:
+    """All runs and their statistics."""
+
+    spec: RobustnessSpec
+    runs: tuple[RobustnessRun, ...]
+
+    @property
+    def success_rate(self) -> float:
+        return sum(r.success for r in self.runs) / len(self.runs)
+
+    def final_error_percentiles(self, q: tuple[float, ...] = (50, 90, 99)) -> dict[str, Any]:
+        """Percentiles of ``|y|``, ``|y_dot|``, ``|I|`` at the end of the successful runs."""
+        ok = np.array([np.abs(r.transverse_error_final) for r in self.runs if r.success])
+        if ok.size == 0:
+            return {}
+        return {
+            f"p{int(p)}": dict(
+                zip(
+                    ("y_rad", "y_dot_rad_s", "I_rad2_s2"),
+                    np.percentile(ok, p, axis=0).tolist(),
+                    strict=True,
+                )
+            )
+            for p in q
+        }
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "runs": len(self.runs),
+            "success_rate": self.success_rate,
+            "failures": {
+                s: sum(1 for r in self.runs if not r.success and r.status == s)
+                for s in sorted({r.status for r in self.runs})
+            },
+            "final_transverse_error_percentiles": self.final_error_percentiles(),
+            "mu_required_p99": float(np.percentile([r.mu_required for r in self.runs], 99)),
+            "spec": asdict(self.spec),
+        }
+
+
+@lru_cache(maxsize=4)
+def _stabilizer(config_json: str) -> Any:
+    from butterfly_robot.config import RobotConfig
+    from butterfly_robot.control import stabilizer_from_config
+
+    return stabilizer_from_config(RobotConfig.from_dict(json.loads(config_json)))
+
+
+def _one_run(
+    config_json: str, spec_dict: dict[str, Any], index: int, draws: list[float]
+) -> RobustnessRun:
+    from butterfly_robot.config import RobotConfig
+    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+    from butterfly_robot.simulation.simulator import on_constraint
+
+    spec = RobustnessSpec(**spec_dict)
+    stab = _stabilizer(config_json)
+    cfg = RobotConfig.from_dict(json.loads(config_json))
+    d_theta, d_speed, m1, m2, m3 = draws
+    x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + d_speed))
+    x0[0] += d_theta
+    opts = loop_options(
+        cfg.loop,
+        realistic=spec.realistic,
+        duration=spec.duration,
+        mu=spec.mu,
+        seed=spec.seed * 100_003 + index,
+        mismatch=Mismatch(m1, m2, m3),
+    )
+    res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu_req = float(np.max(np.abs(res.friction_force) / res.normal_force))
+    return RobustnessRun(
+        index=index,
+        theta_error=d_theta,
+        speed_error=d_speed,
+        mismatch=(m1, m2, m3),
+        status=res.status,
+        rolled_one_way=bool(res.metadata["rolled_one_way"]),
+        t_end=res.t_end,
+        transverse_error_final=tuple(res.metadata["transverse_error_final"]),
+        mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
+    )
+
+
+def run_robustness(
+    config: Any,
+    spec: RobustnessSpec | None = None,
+    *,
+    executor: Executor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RobustnessResult:
+    """Run the study; ``config`` is a :class:`~butterfly_robot.config.RobotConfig`.
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor, optional
+        Where the runs go; default a ``ProcessPoolExecutor`` with one worker per core.
+    progress : callable, optional
+        ``progress(done, total)`` after each finished run.
+    """
+    sp = spec if spec is not None else RobustnessSpec()
+    rng = np.random.default_rng(sp.seed)
+    draws = rng.uniform(-1.0, 1.0, size=(sp.runs, 5)) * np.array(
+        [sp.theta_error, sp.speed_error, sp.mismatch, sp.mismatch, sp.mismatch]
+    )
+    config_json = json.dumps(config.to_dict())
+    spec_dict = asdict(sp)
+    own = executor is None
+    ex = executor if executor is not None else ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
+    try:
+        futures = [
+            ex.submit(_one_run, config_json, spec_dict, i, draws[i].tolist())
+            for i in range(sp.runs)
+        ]
+        runs = []
+        for n, fut in enumerate(futures, start=1):
+            runs.append(fut.result())
+            if progress is not None:
+                progress(n, sp.runs)
+    finally:
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
+    return RobustnessResult(sp, tuple(runs))
