@@ -59,3 +59,50 @@ def test_console_script_version_and_help():
         check=True,
     )
     assert "geometry" in out.stdout
+
+
+def test_stabilize_json(capsys):
+    assert main(["stabilize", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["stable"] is True
+    assert data["floquet_abs_max"] < 1
+    assert len(data["floquet_multipliers"]) == 3
+    assert len(data["gain_min"]) == 3
+
+
+def test_simulate_stabilizing_json(capsys):
+    rc = main(["simulate", "--controller", "stabilizing", "--duration", "4", "--theta-error",
+               "0.02", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["status"] == "completed"
+    assert data["lost_contact_at_s"] is None
+    assert max(abs(v) for v in data["transverse_error_final"]) < 1e-2
+
+
+def test_realistic_flags_need_the_stabilizing_controller(capsys):
+    assert main(["simulate", "--realistic", "--duration", "0.1"]) == 2
+    assert "--controller stabilizing" in capsys.readouterr().err
+
+
+def test_plan_export_and_analyze_vhc(tmp_path, capsys):
+    csv_path = tmp_path / "orbit.csv"
+    assert main(["plan", "--json", "--export-csv", str(csv_path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("period_s", "varphi_dot_min_rad_s", "varphi_dot_max_rad_s", "theta_dot_min_rad_s",
+                "theta_dot_max_rad_s", "normal_force_min_N", "friction_coefficient_required",
+                "torque_peak_Nm", "alpha_min", "alpha_max", "equilibria",
+                "min_launch_speed_rad_s", "rolls_one_way", "stays_on_frame"):
+        assert key in data
+    assert csv_path.read_text().startswith("t_s,theta_rad")
+    assert main(["analyze-vhc", "--c-range", "0:0.6", "--points", "7", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["admissible_intervals"][0][1] < 0.49
+
+
+def test_bad_c_range_is_a_usage_error(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        main(["analyze-vhc", "--c-range", "nonsense"])
+    assert exc.value.code == 2
+    assert "--c-range must look like 0:0.6" in capsys.readouterr().err
