@@ -71,8 +71,18 @@ def test_stabilize_json(capsys):
 
 
 def test_simulate_stabilizing_json(capsys):
-    rc = main(["simulate", "--controller", "stabilizing", "--duration", "4", "--theta-error",
-               "0.02", "--json"])
+    rc = main(
+        [
+            "simulate",
+            "--controller",
+            "stabilizing",
+            "--duration",
+            "4",
+            "--theta-error",
+            "0.02",
+            "--json",
+        ]
+    )
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["status"] == "completed"
     assert data["lost_contact_at_s"] is None
@@ -88,10 +98,22 @@ def test_plan_export_and_analyze_vhc(tmp_path, capsys):
     csv_path = tmp_path / "orbit.csv"
     assert main(["plan", "--json", "--export-csv", str(csv_path)]) == 0
     data = json.loads(capsys.readouterr().out)
-    for key in ("period_s", "varphi_dot_min_rad_s", "varphi_dot_max_rad_s", "theta_dot_min_rad_s",
-                "theta_dot_max_rad_s", "normal_force_min_N", "friction_coefficient_required",
-                "torque_peak_Nm", "alpha_min", "alpha_max", "equilibria",
-                "min_launch_speed_rad_s", "rolls_one_way", "stays_on_frame"):
+    for key in (
+        "period_s",
+        "varphi_dot_min_rad_s",
+        "varphi_dot_max_rad_s",
+        "theta_dot_min_rad_s",
+        "theta_dot_max_rad_s",
+        "normal_force_min_N",
+        "friction_coefficient_required",
+        "torque_peak_Nm",
+        "alpha_min",
+        "alpha_max",
+        "equilibria",
+        "min_launch_speed_rad_s",
+        "rolls_one_way",
+        "stays_on_frame",
+    ):
         assert key in data
     assert csv_path.read_text().startswith("t_s,theta_rad")
     assert main(["analyze-vhc", "--c-range", "0:0.6", "--points", "7", "--json"]) == 0

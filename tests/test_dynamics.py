@@ -107,3 +107,28 @@ def test_centripetal_term_in_normal_force():
     for u in (0.0, 0.05, -0.05):
         fn, _ = d.constraint_forces([0.0, 0.0, w, 0.0], u)
         assert fn == pytest.approx(m * (g - w**2 * r_d), rel=1e-12)
+
+
+def test_thesis_coriolis_fails_energy_on_butterfly_but_not_on_circle():
+    """Thesis error 2: its C is not the Euler-Lagrange one; the circle hides it."""
+    from scipy.integrate import solve_ivp
+
+    from butterfly_robot.model.dynamics import thesis_coriolis_rhs
+
+    drift = {}
+    for shape in (Butterfly(), Circle(0.1)):
+        d = Robot(RobotParameters(shape=shape)).dynamics
+        f = thesis_coriolis_rhs(d)
+        xi0 = d.to_internal(np.array([0.0, 0.3, 0.0, 2.0]))
+        sol = solve_ivp(
+            lambda t, y, f=f: np.asarray(f(y, 0.0)).ravel(),
+            (0, 10),
+            xi0,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        e = d.energy(d.to_public(sol.y.T))
+        drift[shape.name] = np.max(np.abs(e - e[0])) / abs(e[0])
+    assert drift["butterfly"] > 1e-3
+    assert drift["circle"] < 1e-9

@@ -64,7 +64,9 @@ def test_rotating_frame_has_the_rotated_care_solution():
         tt = rot(t)
         return skew + tt @ a0 @ tt.T
 
-    sol = solve_periodic_riccati(a_of, lambda t: rot(t) @ b0, 1.0, 2.0 * np.eye(2), 1.0, samples=101)
+    sol = solve_periodic_riccati(
+        a_of, lambda t: rot(t) @ b0, 1.0, 2.0 * np.eye(2), 1.0, samples=101
+    )
     p0 = sla.solve_continuous_are(a0, b0[:, None], 2.0 * np.eye(2), np.eye(1))
     for t, p in zip(sol.t, sol.P, strict=True):
         np.testing.assert_allclose(p, rot(t) @ p0 @ rot(t).T, rtol=1e-7, atol=1e-8)
@@ -132,7 +134,9 @@ def test_realistic_loop_is_reproducible(robot, reduced, controller):
     opts = LoopOptions.realistic(duration=0.3, mismatch=Mismatch())
     a = simulate_closed_loop(robot, controller, x0, opts)
     b = simulate_closed_loop(robot, controller, x0, opts)
-    c = simulate_closed_loop(robot, controller, x0, LoopOptions.realistic(duration=0.3, seed=7, mismatch=Mismatch()))
+    c = simulate_closed_loop(
+        robot, controller, x0, LoopOptions.realistic(duration=0.3, seed=7, mismatch=Mismatch())
+    )
     np.testing.assert_array_equal(a.states, b.states)
     assert not np.array_equal(a.u, c.u)
 
@@ -160,7 +164,14 @@ def test_latency_replay_beats_ignoring_the_delay(robot):
     geo = d.geometry
     errors = {}
     for mode in ("replay", "naive"):
-        ekf = LatencyEKF(d, h, lat, EKFSettings(sigma_acc=0.5, camera_noise=1e-6), traj[0] + [0, 0.01, 0, 0.3], np.diag([1e-8, 1e-4, 1e-2, 1.0]))
+        ekf = LatencyEKF(
+            d,
+            h,
+            lat,
+            EKFSettings(sigma_acc=0.5, camera_noise=1e-6),
+            traj[0] + [0, 0.01, 0, 0.3],
+            np.diag([1e-8, 1e-4, 1e-2, 1.0]),
+        )
         for k in range(1, len(traj)):
             ekf.step(0.0, traj[k, 0])
             if k >= lat and (k - lat) % 8 == 0:
@@ -190,7 +201,9 @@ def test_config_loop_and_control_tables(tmp_path):
     from butterfly_robot.simulation.closed_loop import loop_options
 
     p = tmp_path / "c.toml"
-    p.write_text("[control]\nq = [5.0, 1.0, 2.0]\nr = 2.0\n[loop]\ncamera_rate_hz = 60\nmismatch_ball_mass = 0.1\n")
+    p.write_text(
+        "[control]\nq = [5.0, 1.0, 2.0]\nr = 2.0\n[loop]\ncamera_rate_hz = 60\nmismatch_ball_mass = 0.1\n"
+    )
     cfg = load_config(p)
     assert cfg.control.q == (5.0, 1.0, 2.0) and cfg.control.r == 2.0
     opts = loop_options(cfg.loop)

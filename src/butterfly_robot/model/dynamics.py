@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from butterfly_robot.model.geometry import Geometry, SymbolicGeometry
 from butterfly_robot.model.parameters import RobotParameters
 
-__all__ = ["Dynamics", "SymbolicDynamics", "symbolic_dynamics"]
+__all__ = ["Dynamics", "SymbolicDynamics", "symbolic_dynamics", "thesis_coriolis_rhs"]
 
 FloatArray = NDArray[np.float64]
 
@@ -115,20 +115,8 @@ def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> Symboli
     # Gamma_kij = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) has three kinds of terms.
     q_dot = ca.vertcat(theta_dot, varphi_dot)
 
-    def dm(i: int, j: int, k: int) -> Any:  # d M_ij / d q_k
-        return dmass[i, j] if k == 1 else 0
-
-    gammas = []
-    for k in range(2):
-        gk = ca.SX.zeros(2, 2)
-        for i in range(2):
-            for j in range(2):
-                gk[i, j] = 0.5 * (dm(k, j, i) + dm(k, i, j) - dm(i, j, k))
-        gammas.append(gk)
-    coriolis = ca.SX.zeros(2, 2)
-    for k in range(2):
-        for j in range(2):
-            coriolis[k, j] = gammas[k][0, j] * q_dot[0] + gammas[k][1, j] * q_dot[1]
+    gammas = _christoffel(dmass)
+    coriolis = _coriolis(gammas, q_dot)
     world_pos = _rot(theta) @ rho
     potential = m * grav * world_pos[1]
     gravity = ca.vertcat(ca.jacobian(potential, theta), geo.d_dvarphi(potential))
@@ -180,6 +168,57 @@ def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> Symboli
         friction_force=fs_u,
         force_of_qdd=force_of_qdd,
     )
+
+
+def _christoffel(dmass: ca.SX) -> list[ca.SX]:
+    """``Gamma_k[i, j] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k)``; only d/dvarphi != 0."""
+
+    def dm(i: int, j: int, k: int) -> Any:  # d M_ij / d q_k
+        return dmass[i, j] if k == 1 else 0
+
+    gammas = []
+    for k in range(2):
+        gk = ca.SX.zeros(2, 2)
+        for i in range(2):
+            for j in range(2):
+                gk[i, j] = 0.5 * (dm(k, j, i) + dm(k, i, j) - dm(i, j, k))
+        gammas.append(gk)
+    return gammas
+
+
+def _coriolis(gammas: list[ca.SX], q_dot: ca.SX) -> ca.SX:
+    c = ca.SX.zeros(2, 2)
+    for k in range(2):
+        for j in range(2):
+            c[k, j] = gammas[k][0, j] * q_dot[0] + gammas[k][1, j] * q_dot[1]
+    return c
+
+
+def thesis_coriolis_rhs(dynamics: Dynamics) -> ca.Function:
+    """``xi_dot(xi, u)`` with the thesis' Coriolis matrix (eq. 2.24), for comparison only.
+
+    The thesis writes ``dm12/dvarphi = (m k.(rho x tau) - J_b/R) s'' + m k.(rho x kappa) s'^2``,
+    structurally right, but with the ball-path curvature ``|kappa_f| / (1 - R |kappa_f|)``
+    (unsigned, wrong offset sign) instead of ``kappa_f / (1 + R kappa_f)``. Its equations
+    are then not the Euler-Lagrange equations of its own energy on a non-circular frame.
+    """
+    s = dynamics.sym
+    geo = s.geo
+    m = dynamics.params.ball.mass
+    r = dynamics.params.rolling_radius
+    kf = geo.kappa_f
+    k_exact = kf / (1 + r * kf)
+    k_thesis = ca.fabs(kf) / (1 - r * ca.fabs(kf))
+    rho, n = geo.rho, geo.normal
+    # kappa vector = -kappa n; the cross product k.(rho x n) carries the difference.
+    rho_x_n = rho[0] * n[1] - rho[1] * n[0]
+    delta_dm12 = -m * geo.s_prime**2 * rho_x_n * (k_thesis - k_exact)
+    dmass = s.dmass + ca.vertcat(ca.horzcat(0, delta_dm12), ca.horzcat(delta_dm12, 0))
+    cor = _coriolis(_christoffel(dmass), s.q_dot)
+    rhs = ca.vertcat(s.u, 0) - cor @ s.q_dot - s.gravity
+    qdd = ca.solve(s.mass, rhs)
+    xi_dot = ca.vertcat(s.theta_dot, s.varphi_dot / geo.g_prime, qdd[0], qdd[1])
+    return ca.Function("xi_dot_thesis", [s.xi, s.u], [xi_dot])
 
 
 def _as_states(x: ArrayLike, name: str) -> FloatArray:
