@@ -80,7 +80,7 @@ def test_rotating_frame_has_the_rotated_care_solution():
 def test_unstabilizable_system_raises():
     a = np.diag([1.0, 1.0])
     b = np.array([1.0, 0.0])  # the second unstable mode cannot be reached
-    with pytest.raises(ConvergenceError, match="(did not converge|failed)"):
+    with pytest.raises(ConvergenceError, match=r"(did not converge|failed)"):
         solve_periodic_riccati(lambda t: a, lambda t: b, 1.0, np.eye(2), 1.0, max_periods=20)
 
 
@@ -202,7 +202,8 @@ def test_config_loop_and_control_tables(tmp_path):
 
     p = tmp_path / "c.toml"
     p.write_text(
-        "[control]\nq = [5.0, 1.0, 2.0]\nr = 2.0\n[loop]\ncamera_rate_hz = 60\nmismatch_ball_mass = 0.1\n"
+        "[control]\nq = [5.0, 1.0, 2.0]\nr = 2.0\n"
+        "[loop]\ncamera_rate_hz = 60\nmismatch_ball_mass = 0.1\n"
     )
     cfg = load_config(p)
     assert cfg.control.q == (5.0, 1.0, 2.0) and cfg.control.r == 2.0
