@@ -1,0 +1,309 @@
+"""``reproduce``: run the study and write the report folder.
+
+The folder holds ``index.html`` (self-contained: images and data embedded, no
+network), ``figures/*.png`` and ``*.svg``, ``summary.json`` with every number on the
+page, ``orbit.csv`` and the runs (``runs/*.csv|npz|json``). It is written into a fresh
+sibling folder and renamed into place when complete.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from butterfly_robot._version import __version__
+from butterfly_robot.config import RobotConfig
+from butterfly_robot.io import atomic_write_json, atomic_write_text, write_folder
+from butterfly_robot.report.animation import animation_data, player_html
+from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.report.study import Study, run_study
+
+__all__ = ["ReproduceResult", "reproduce", "summary_of"]
+
+
+@dataclass(frozen=True)
+class ReproduceResult:
+    """Where the report went and what it says."""
+
+    out: Path
+    summary: dict[str, Any]
+    wall_time: float
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _clean(obj.item())
+    return obj
+
+
+def _run_summary(r: Any) -> dict[str, Any] | None:
+    if r is None:
+        return None
+    s = r.summary()
+    s.pop("events", None)
+    s.pop("wall_time_s", None)
+    s["rolled_one_way"] = r.metadata.get("rolled_one_way")
+    return s
+
+
+def summary_of(study: Study) -> dict[str, Any]:
+    """Every number shown on the page, as a JSON-ready dictionary."""
+    g = study.circle_general
+    closed = study.circle_closed_form_states
+    fe = study.feasibility
+    out: dict[str, Any] = {
+        "package_version": __version__,
+        "quick": study.quick,
+        "config": study.config.to_dict(),
+        "geometry": study.geometry_summary,
+        "assumption": {
+            "max_angle_difference_deg": float(np.degrees(np.max(np.abs(study.assumption_angle)))),
+            "max_position_difference_m": float(np.max(study.assumption_position)),
+        },
+        "validation": {
+            "circle_general_vs_closed_form_max_abs_rad": float(np.max(np.abs(g.states - closed))),
+            "energy_drift_exact_max_rel": float(np.max(np.abs(study.energy_exact))),
+            "energy_drift_thesis_coriolis_max_rel": float(np.max(np.abs(study.energy_thesis))),
+            "energy_duration_s": float(study.energy_t[-1]),
+        },
+        "feasibility": fe.to_dict(),
+        "admissible_c": study.interval.to_dict() if study.interval is not None else None,
+        "orbit": study.orbit.summary() if study.orbit is not None else None,
+        "open_loop": _run_summary(study.open_loop),
+        "stabilize": study.stabilizer.design.summary() if study.stabilizer is not None else None,
+        "stabilized": _run_summary(study.stabilized),
+        "realistic": _run_summary(study.realistic),
+        "robustness": study.robustness.summary() if study.robustness is not None else None,
+        "timings_s": study.timings,
+    }
+    out["thesis_vs_package"] = _thesis_table(study, out)
+    return _clean(out)
+
+
+def _thesis_table(study: Study, s: dict[str, Any]) -> list[dict[str, Any]]:
+    o = s["orbit"] or {}
+    ol = s["open_loop"] or {}
+    ac = s["admissible_c"] or {}
+    upper = ac.get("exact_closed_form_bounds", [None, None])[1] if ac else None
+    return [
+        {
+            "quantity": "max varphi_dot on the orbit (rad/s)",
+            "thesis": 4.3125,
+            "package": o.get("varphi_dot_max_rad_s"),
+            "why": "the launch at varphi = 0 is at a centre, where the speed peaks; the thesis read a simulated curve",
+        },
+        {
+            "quantity": "friction coefficient needed",
+            "thesis": 0.22,
+            "package": o.get("friction_coefficient_required"),
+            "why": "the thesis' ball acceleration drops the centripetal term and uses the unsigned curvature",
+        },
+        {
+            "quantity": "peak torque on the orbit (N m)",
+            "thesis": 0.05,
+            "package": o.get("torque_peak_Nm"),
+            "why": "agrees (thesis: 'about 0.05 N m')",
+        },
+        {
+            "quantity": "open loop: VHC error > 0.1 rad / ball lost (s)",
+            "thesis": 2.6,
+            "package": ol.get("vhc_error_exceeds_0p1_rad_at_s"),
+            "why": "the orbit is unstable; the time depends on the integrator tolerance (rtol 1e-9 here)",
+        },
+        {
+            "quantity": "largest admissible c of the sine VHC",
+            "thesis": 0.54,
+            "package": upper,
+            "why": "eq. 4.29 holds for a point ball; the real ball's path has a larger radius of curvature",
+        },
+        {
+            "quantity": "energy drift with u = 0 (thesis' C vs exact C)",
+            "thesis": s["validation"]["energy_drift_thesis_coriolis_max_rel"],
+            "package": s["validation"]["energy_drift_exact_max_rel"],
+            "why": "the thesis' Coriolis matrix uses the wrong curvature; the circle hides it",
+        },
+    ]
+
+
+_TEXT = {
+    "frame_shapes_and_ball_paths": "The frame contour and the exact ball-centre path rho = delta_vec + R n for a small and a large ball. For a large ball the path of the centre departs visibly from a scaled copy of the frame.",
+    "ball_centre_angle_g_of_phi": "The ball-centre angle varphi = g(phi) against the contact angle phi, in closed form with no look-up table. On a circle the two are equal; on the butterfly they differ by several degrees.",
+    "phi_equals_varphi_assumption_error": "The common assumption phi = varphi misplaces the ball centre of the configured robot by up to the amount shown.",
+    "circle_validation_general_vs_closed_form": "Dynamics validation: the general model on a circular frame against the circle's closed form (thesis eqs. 2.37-2.39), from rest at the side with u = 0. With F_n <= 0 throughout, the real ball would fall off.",
+    "energy_drift_exact_vs_thesis_coriolis": "With u = 0 the total energy must stay constant. The exact model keeps it to integrator precision. The thesis' Coriolis matrix does not, because the circle it was validated on hides its curvature error.",
+    "admissible_c_sine_vhc": "Values of c for which the sine VHC has a centre at n pi and a saddle at odd multiples of pi/2 (thesis Fig. 4.4), computed for the actual ball. The exact closed form and the scan agree; the thesis' point-ball bound is looser.",
+    "reduced_dynamics_alpha_beta_gamma": "Coefficients of the reduced dynamics alpha varphi_dd + beta varphi_dot^2 + gamma = 0, with the equilibria classified by the sign of gamma'/alpha.",
+    "vhc_and_derivatives": "The virtual holonomic constraint and its first two derivatives.",
+    "phase_portrait": "Phase portrait of the reduced dynamics: level sets of the integral of motion, the separatrix through the saddle (its launch speed is the minimal one for rolling one way), and the nominal orbit.",
+    "nominal_orbit_forces_and_torque": "The torque that keeps the constraint (thesis eq. 4.4), and the normal and friction forces the frame must supply along the nominal orbit.",
+    "open_loop_response": "The feed-forward alone: the orbit is unstable, so the integration error grows until the ball leaves the frame.",
+    "nominal_vs_open_loop_phase": "The nominal orbit against the open-loop simulation in the phase plane.",
+    "stabilized_transverse_error_and_torque": "Transverse-linearization feedback: the transverse error (y, y_dot, I) of the ideal loop decays to integrator precision. The realistic loop adds a 120 Hz camera with 8 ms latency and noise, an encoder, an observer, axle friction, the torque limit and 5 % model mismatch.",
+    "floquet_multipliers": "Floquet multipliers of the closed-loop transverse system: all inside the unit circle.",
+    "robustness_histogram": "Monte-Carlo runs of the realistic loop with random initial errors and model mismatch.",
+}
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:0 auto;max-width:1100px;padding:1.5em;color:#222;line-height:1.45}
+h1{margin-bottom:.2em} h2{margin-top:2em;border-bottom:1px solid #ddd;padding-bottom:.2em}
+table{border-collapse:collapse;margin:1em 0} td,th{border:1px solid #ccc;padding:.3em .6em;text-align:left;vertical-align:top}
+th{background:#f3f3f3} figure{margin:1em 0} figure img{max-width:100%;height:auto;border:1px solid #eee}
+.player{display:flex;flex-direction:column;align-items:flex-start;gap:.5em}.controls{display:flex;gap:.8em;align-items:center}
+canvas{border:1px solid #ccc;background:#fff} #slider{width:320px} code{background:#f5f5f5;padding:0 .2em}
+"""
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _key_numbers(s: dict[str, Any]) -> list[tuple[str, Any]]:
+    o = s["orbit"] or {}
+    rows = [
+        ("rolling radius R (m)", s["geometry"]["rolling_radius_m"]),
+        ("max |phi - varphi| (deg)", s["geometry"]["max_angle_difference_deg"]),
+        ("orbit period (s)", o.get("period_s")),
+        ("minimal launch speed (rad/s)", s["feasibility"]["min_launch_speed_rad_s"]),
+        ("friction coefficient needed", o.get("friction_coefficient_required")),
+        ("peak feed-forward torque (N m)", o.get("torque_peak_Nm")),
+        ("smallest normal force (N)", o.get("normal_force_min_N")),
+        (
+            "open loop: VHC error > 0.1 rad at (s)",
+            (s["open_loop"] or {}).get("vhc_error_exceeds_0p1_rad_at_s"),
+        ),
+        ("largest Floquet multiplier", (s["stabilize"] or {}).get("floquet_abs_max")),
+        ("ideal stabilized run", (s["stabilized"] or {}).get("status")),
+        ("realistic run", (s["realistic"] or {}).get("message")),
+        ("robustness success rate", (s["robustness"] or {}).get("success_rate")),
+    ]
+    return rows
+
+
+def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str, Any]]) -> str:
+    parts = [
+        "<!doctype html><html lang='en'><head><meta charset='utf-8'>",
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+        f"<title>Butterfly robot study</title><style>{_CSS}</style></head><body>",
+        "<h1>The Butterfly robot: a study</h1>",
+        "<p>A ball rolls between two figure-eight plates turned by one motor; nothing holds it. "
+        "This page is the output of <code>butterfly-robot reproduce</code>. It covers the exact model, "
+        "VHC motion planning, the open-loop feed-forward, and orbital stabilization in an ideal and a realistic loop.</p>",
+        "<h2>Animation</h2><p>The frame turns by theta. The ball rolls on it; the line on the ball shows its spin, "
+        "and the red curve traces its centre. Choose a run, then press play or drag the slider.</p>",
+        player_html(anim),
+        "<h2>Key numbers</h2><table><tr><th>quantity</th><th>value</th></tr>",
+    ]
+    parts += [
+        f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in _key_numbers(summary)
+    ]
+    parts.append(
+        "</table><h2>Thesis vs this package</h2><table><tr><th>quantity</th><th>thesis</th><th>package</th><th>why</th></tr>"
+    )
+    for row in summary["thesis_vs_package"]:
+        parts.append(
+            f"<tr><td>{html.escape(row['quantity'])}</td><td>{_fmt(row['thesis'])}</td>"
+            f"<td>{_fmt(row['package'])}</td><td>{html.escape(row['why'])}</td></tr>"
+        )
+    parts.append("</table>")
+    for name, b64 in figures.items():
+        title = name.replace("_", " ")
+        parts.append(
+            f"<h2>{html.escape(title.capitalize())}</h2><p>{html.escape(_TEXT.get(name, ''))}</p>"
+            f"<figure><img alt='{html.escape(title)}' src='data:image/png;base64,{b64}'>"
+            f"<figcaption>figures/{name}.png, .svg</figcaption></figure>"
+        )
+    parts.append(
+        f"<hr><p>butterfly-robot {__version__}; quick mode: {summary['quick']}. "
+        "Every number is in <code>summary.json</code>.</p></body></html>"
+    )
+    return "\n".join(parts)
+
+
+def reproduce(
+    config: RobotConfig,
+    out: str | Path,
+    *,
+    quick: bool = False,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> ReproduceResult:
+    """Run the study for ``config`` and write the report folder ``out``.
+
+    Raises
+    ------
+    FileExistsError
+        ``out`` exists and is not empty and ``force`` is False (checked first).
+    """
+    from butterfly_robot.io import check_output_dir
+
+    out = Path(out)
+    check_output_dir(out, force=force)
+    start = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if progress is not None:
+            progress(msg)
+
+    study = run_study(config, quick=quick, progress=lambda n, i, k: say(f"[{i}/{k}] {n}"))
+    summary = summary_of(study)
+    anim = []
+    robot = study.stabilizer.robot if study.stabilizer is not None else None
+    if robot is not None:
+        for label, run in (
+            ("stabilized (ideal loop)", study.stabilized),
+            ("open loop (feed-forward)", study.open_loop),
+            ("realistic loop", study.realistic),
+        ):
+            if run is not None:
+                anim.append(animation_data(robot, run, label))
+
+    def write(folder: Path) -> None:
+        figdir = folder / "figures"
+        figdir.mkdir()
+        embedded = {}
+        for name, fn in FIGURES.items():
+            say(f"figure {name}")
+            fig = fn(study)
+            fig.savefig(figdir / f"{name}.svg")
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=110)
+            plt.close(fig)
+            (figdir / f"{name}.png").write_bytes(buf.getvalue())
+            embedded[name] = base64.b64encode(buf.getvalue()).decode("ascii")
+        runs = folder / "runs"
+        for name, run in (
+            ("open_loop", study.open_loop),
+            ("stabilized", study.stabilized),
+            ("realistic", study.realistic),
+        ):
+            if run is not None:
+                run.save(runs, name)
+        if study.orbit is not None:
+            study.orbit.to_csv(folder / "orbit.csv")
+        atomic_write_json(folder / "summary.json", summary)
+        atomic_write_text(folder / "index.html", _page(summary, embedded, anim))
+
+    write_folder(out, write, force=force)
+    wall = time.perf_counter() - start
+    return ReproduceResult(out, json.loads(json.dumps(summary)), wall)

@@ -1,0 +1,296 @@
+"""The whole study of one configuration, computed once and kept as data.
+
+Steps (each reported to ``progress``): geometry of three shapes for a small and a
+large ball; the ``phi = varphi`` assumption; dynamics validation (circle vs general
+model, energy with the exact and with the thesis' Coriolis matrix); VHC feasibility
+and the admissible ``c``; the nominal orbit and phase portrait; the open-loop
+feed-forward run; the stabilized runs (ideal and realistic); a robustness sample.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from butterfly_robot.config import RobotConfig
+from butterfly_robot.control import Stabilizer, stabilizer_from_config
+from butterfly_robot.model import (
+    Butterfly,
+    Circle,
+    CircleModel,
+    Ellipse,
+    Geometry,
+    Robot,
+    RobotParameters,
+)
+from butterfly_robot.model.dynamics import thesis_coriolis_rhs
+from butterfly_robot.planning import (
+    FeasibilityReport,
+    NominalOrbit,
+    PhasePortrait,
+    SineInterval,
+    analyze,
+    nominal_orbit,
+    phase_portrait,
+    sine_admissible_interval,
+)
+from butterfly_robot.planning.vhc import SineVHC
+from butterfly_robot.simulation import (
+    FeedForward,
+    SimulationOptions,
+    SimulationResult,
+    ZeroTorque,
+    on_constraint,
+    simulate,
+)
+from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.robustness import RobustnessResult, RobustnessSpec, run_robustness
+
+__all__ = ["STEPS", "Study", "run_study"]
+
+FloatArray = NDArray[np.float64]
+
+#: Names of the steps, in order (for progress).
+STEPS = (
+    "geometry",
+    "assumption",
+    "validation",
+    "feasibility",
+    "orbit",
+    "open_loop",
+    "stabilized",
+    "realistic",
+    "robustness",
+)
+
+#: Ball radii (m) of the "small" and "large" ball of the geometry study (thesis Fig. 3.9-3.17).
+SMALL_BALL_R = 2e-3
+LARGE_BALL_R = 25e-3
+
+
+@dataclass(frozen=True)
+class ShapeCurves:
+    """One frame shape with two ball sizes: contour and ball-centre paths, g(phi)."""
+
+    name: str
+    phi: FloatArray
+    contour: FloatArray
+    centre_small: FloatArray
+    centre_large: FloatArray
+    g_small: FloatArray
+    g_large: FloatArray
+
+
+@dataclass(frozen=True)
+class Study:
+    """Everything the report shows (see the module doc)."""
+
+    config: RobotConfig
+    quick: bool
+    geometry_summary: dict[str, Any]
+    shapes: tuple[ShapeCurves, ...]
+    assumption_varphi: FloatArray
+    assumption_angle: FloatArray
+    assumption_position: FloatArray
+    circle_general: SimulationResult
+    circle_closed_form_states: FloatArray
+    energy_t: FloatArray
+    energy_exact: FloatArray
+    energy_thesis: FloatArray
+    interval: SineInterval | None
+    feasibility: FeasibilityReport
+    alpha_curve: dict[str, FloatArray]
+    orbit: NominalOrbit | None
+    portrait: PhasePortrait | None
+    open_loop: SimulationResult | None
+    stabilizer: Stabilizer | None
+    stabilized: SimulationResult | None
+    realistic: SimulationResult | None
+    robustness: RobustnessResult | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def _shape_curves(shape: Any, phi: FloatArray) -> ShapeCurves:
+    small = Geometry(shape, SMALL_BALL_R, validate=False)
+    large = Geometry(shape, LARGE_BALL_R, validate=False)
+    return ShapeCurves(
+        shape.name,
+        phi,
+        small.contour(phi),
+        small.ball_centre(phi),
+        large.ball_centre(phi),
+        small.g(phi),
+        large.g(phi),
+    )
+
+
+def _circle_validation(
+    params: RobotParameters, duration: float
+) -> tuple[SimulationResult, FloatArray]:
+    """Thesis Fig. 2.7/2.8: from (0, pi/2, 0, 0), general model vs the circle closed form."""
+    circle_params = RobotParameters(
+        ball=params.ball,
+        frame_inertia=params.frame_inertia,
+        shape=Circle(0.1),
+        gravity=params.gravity,
+    )
+    robot = Robot(circle_params)
+    x0 = np.array([0.0, math.pi / 2, 0.0, 0.0])
+    opts = SimulationOptions(
+        duration=duration, rtol=1e-11, atol=1e-11, check_contact=False, sample_dt=0.005
+    )
+    general = simulate(robot, ZeroTorque(), x0, opts)
+    closed = CircleModel(circle_params)
+    minv = np.linalg.inv(closed.mass_matrix(x0))
+
+    def rhs(t: float, x: FloatArray) -> FloatArray:
+        return np.concatenate([x[2:], -minv @ closed.gravity_vector(x)])
+
+    sol = solve_ivp(
+        rhs, (0, duration), x0, method="DOP853", rtol=1e-11, atol=1e-11, t_eval=general.t
+    )
+    return general, sol.y.T
+
+
+def _energy_comparison(robot: Robot, duration: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    d = robot.dynamics
+    xi0 = d.to_internal(np.array([0.0, 0.3, 0.0, 2.0]))
+    t_eval = np.linspace(0, duration, 401)
+    out = []
+    for f in (d.f_xi_dot, thesis_coriolis_rhs(d)):
+        sol = solve_ivp(
+            lambda t, y, f=f: np.asarray(f(y, 0.0)).ravel(),
+            (0, duration),
+            xi0,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-12,
+            t_eval=t_eval,
+        )
+        e = d.energy(d.to_public(sol.y.T))
+        out.append((e - e[0]) / abs(e[0]))
+    return t_eval, out[0], out[1]
+
+
+def run_study(
+    config: RobotConfig,
+    *,
+    quick: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Study:
+    """Run every step of the study for ``config``; ``quick`` shortens the runs."""
+    timings: dict[str, float] = {}
+    current: list[tuple[str, float]] = []
+
+    def step(name: str | None) -> None:
+        now = time.perf_counter()
+        if current:
+            prev, started = current.pop()
+            timings[prev] = now - started
+        if name is not None:
+            current.append((name, now))
+            if progress is not None:
+                progress(name, STEPS.index(name) + 1, len(STEPS))
+
+    params = config.params
+    step("geometry")
+    robot = Robot(params)
+    phi = np.linspace(0, 2 * np.pi, 721)
+    shapes = tuple(
+        _shape_curves(s, phi) for s in (Circle(0.1), Ellipse(0.12, 0.08), Butterfly(0.1095, 0.0405))
+    )
+    step("assumption")
+    cmp = robot.geometry.compare_with_assumption(1024)
+    step("validation")
+    circle_general, circle_closed = _circle_validation(params, 2.0 if quick else 4.0)
+    e_t, e_exact, e_thesis = _energy_comparison(robot, 5.0 if quick else 20.0)
+    step("feasibility")
+    from butterfly_robot.planning import ReducedDynamics
+
+    reduced = ReducedDynamics(robot.dynamics, config.vhc)
+    interval = (
+        sine_admissible_interval(robot.dynamics, (0.0, 0.6), points=13 if quick else 61)
+        if isinstance(config.vhc, SineVHC)
+        else None
+    )
+    report = analyze(reduced, config.launch.varphi, config.launch.varphi_dot)
+    grid = np.linspace(config.launch.varphi, config.launch.varphi + 2 * reduced.period, 721)
+    alpha_curve = {"varphi": grid, **reduced.coefficients(grid)}
+    orbit = portrait = open_loop = stabilized = realistic = None
+    stab: Stabilizer | None = None
+    robust: RobustnessResult | None = None
+    rolls = report.alpha_positive and report.rolls_one_way
+    step("orbit")
+    if rolls:
+        orbit = nominal_orbit(reduced, config.launch.varphi, config.launch.varphi_dot)
+        portrait = phase_portrait(
+            reduced, config.launch.varphi, config.launch.varphi_dot, report.min_launch_speed
+        )
+    step("open_loop")
+    x0 = on_constraint(reduced, config.launch.varphi, config.launch.varphi_dot)
+    if rolls:
+        open_loop = simulate(
+            robot,
+            FeedForward(reduced),
+            x0,
+            SimulationOptions(duration=8.0 if quick else 20.0, sample_dt=0.005),
+            reduced=reduced,
+        )
+    step("stabilized")
+    if rolls:
+        stab = stabilizer_from_config(config)
+        xs = x0.copy()
+        xs[0] += 0.05
+        xs[3] *= 1.02
+        stabilized = simulate(
+            robot,
+            stab.controller,
+            xs,
+            SimulationOptions(
+                duration=8.0 if quick else 30.0, sample_dt=0.005, rtol=1e-10, atol=1e-10
+            ),
+            reduced=reduced,
+        )
+    step("realistic")
+    if stab is not None:
+        opts = loop_options(
+            config.loop, realistic=True, duration=3.0 if quick else 60.0, mu=0.6, sample_dt=0.005
+        )
+        realistic = simulate_closed_loop(robot, stab.controller, x0, opts)
+    step("robustness")
+    if stab is not None:
+        spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
+        robust = run_robustness(config, spec)
+    step(None)
+    return Study(
+        config=config,
+        quick=quick,
+        geometry_summary=robot.geometry.summary().to_dict(),
+        shapes=shapes,
+        assumption_varphi=cmp.varphi,
+        assumption_angle=cmp.angle_difference,
+        assumption_position=cmp.position_difference,
+        circle_general=circle_general,
+        circle_closed_form_states=circle_closed,
+        energy_t=e_t,
+        energy_exact=e_exact,
+        energy_thesis=e_thesis,
+        interval=interval,
+        feasibility=report,
+        alpha_curve=alpha_curve,
+        orbit=orbit,
+        portrait=portrait,
+        open_loop=open_loop,
+        stabilizer=stab,
+        stabilized=stabilized,
+        realistic=realistic,
+        robustness=robust,
+        timings=timings,
+    )
