@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import matplotlib
 
@@ -22,7 +23,7 @@ from butterfly_robot.report.study import Study
 
 __all__ = ["FIGURES", "style"]
 
-STYLE = {
+STYLE: dict[str, Any] = {
     "font.size": 12,
     "axes.titlesize": 13,
     "axes.labelsize": 12,
@@ -38,7 +39,7 @@ STYLE = {
 
 def style() -> None:
     """Apply the report's print-readable style to matplotlib."""
-    plt.rcParams.update(STYLE)
+    matplotlib.rcParams.update(STYLE)  # type: ignore[arg-type]
 
 
 def _fig(
