@@ -1,0 +1,38 @@
+"""The examples a newcomer starts from run (in their fast mode) and do what they say."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+from PIL import Image
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_thesis_study(capsys):
+    out = load("thesis_study").main(fast=True)
+    assert out["orbit"]["stays_on_frame"]
+    assert "minimal launch speed" in capsys.readouterr().out
+
+
+def test_custom_shape():
+    out = load("custom_shape").main(fast=True)
+    assert out["orbit"]["stays_on_frame"]
+    assert 0 < out["c"] < 0.6
+
+
+def test_stabilized_realistic(tmp_path):
+    out = load("stabilized_realistic").main(fast=True, out=tmp_path / "run.gif")
+    assert out["status"] == "completed" and out["rolled_one_way"]
+    with Image.open(tmp_path / "run.gif") as im:
+        assert im.n_frames > 10
