@@ -90,3 +90,85 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     from butterfly_robot.cli import simulate_cmd
 
     simulate_cmd.register(sub, common)
+    register_design(sub, common)
+
+
+def _cmd_design_vhc(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from butterfly_robot.config import load_config, save_config
+    from butterfly_robot.model import Robot
+    from butterfly_robot.planning import plan
+    from butterfly_robot.planning.design import DesignConstraints, design_vhc
+
+    cfg = load_config(args.config)
+    cons = DesignConstraints(
+        normal_force_margin=args.normal_force_margin,
+        mu_max=args.mu_max,
+        torque_limit=args.torque_limit,
+        alpha_margin=args.alpha_margin,
+        period_min=args.period_min,
+        period_max=args.period_max,
+        speed_margin=args.speed_margin,
+        pattern=not args.no_pattern,
+        weights=(args.weights[0], args.weights[1], args.weights[2]),
+    )
+    res = design_vhc(
+        Robot(cfg.params).dynamics, args.family, args.objective, cons, harmonics=args.harmonics
+    )
+    data = res.to_dict()
+    if res.success and res.vhc is not None:
+        from butterfly_robot.config import LaunchState
+
+        found = replace(cfg, vhc=res.vhc, launch=LaunchState(0.0, res.launch_speed))
+        data["plan"] = plan(found).to_dict()
+        if args.export:
+            save_config(found, args.export)
+    if args.json:
+        _print_json(data)
+    else:
+        print(res.message)
+        if res.success:
+            print(f"  VHC: {res.vhc}")
+            print(f"  launch speed: {res.launch_speed:.6g} rad/s")
+            for k, v in res.metrics.items():
+                print(f"  {k:<20} {v:.6g}")
+            if args.export:
+                print(f"wrote {args.export}")
+    return 0 if res.success else 1
+
+
+def register_design(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+    p = sub.add_parser("design-vhc", help="optimize a VHC family and the launch speed")
+    common(p)
+    p.add_argument("--family", choices=("sine", "fourier", "atan"), default="sine")
+    p.add_argument("--harmonics", type=int, default=2, help="terms of fourier/atan (default 2)")
+    p.add_argument(
+        "--objective", choices=("peak_speed", "friction", "torque", "weighted"), default="friction"
+    )
+    p.add_argument(
+        "--weights",
+        type=float,
+        nargs=3,
+        default=(1.0, 1.0, 1.0),
+        metavar=("SPEED", "FRICTION", "TORQUE"),
+        help="for --objective weighted",
+    )
+    p.add_argument("--normal-force-margin", type=float, default=0.0, metavar="N")
+    p.add_argument("--mu-max", type=float, default=None)
+    p.add_argument("--torque-limit", type=float, default=0.1, metavar="NM")
+    p.add_argument("--alpha-margin", type=float, default=0.0)
+    p.add_argument("--period-min", type=float, default=None, metavar="S")
+    p.add_argument("--period-max", type=float, default=None, metavar="S")
+    p.add_argument(
+        "--speed-margin",
+        type=float,
+        default=1.0,
+        metavar="RAD_S",
+        help="smallest varphi_dot on the orbit (default 1 rad/s)",
+    )
+    p.add_argument(
+        "--no-pattern", action="store_true", help="do not require the centre/saddle pattern"
+    )
+    p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
+    p.set_defaults(func=_cmd_design_vhc)

@@ -23,6 +23,7 @@ from butterfly_robot.control.riccati import (
     solve_periodic_riccati,
 )
 from butterfly_robot.control.transverse import TransverseLinearization
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.planning.reduced import ReducedDynamics
 
 __all__ = ["StabilizationDesign", "TransverseController", "design_stabilization"]
@@ -162,7 +163,7 @@ class TransverseController:
         kvec = ca.vertcat(*(k(phase) for k in k_int))
         v = -ca.dot(kvec, x_perp)
         u, _ = TransverseLinearization._pfl(rd, xi, v)
-        self.f_u = ca.Function("u_stab", [xi, rd.p], [u, x_perp])
+        self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
 
     def torque_internal(self, t: float, xi: FloatArray) -> float:
         return float(self.f_u(xi, self.reduced._p_value)[0])

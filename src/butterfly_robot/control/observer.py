@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 
 __all__ = ["EKFSettings", "LatencyEKF", "rk4_step_function"]
@@ -49,7 +50,7 @@ def rk4_step_function(
     """
     s = dynamics.sym
     xi, u = s.xi, s.u
-    f = ca.Function("f", [xi, u], [s.xi_dot()])
+    f = sx_function("f", [xi, u], [s.xi_dot()])
     dt = h / substeps
 
     def fric(x: ca.SX) -> ca.SX:
@@ -66,7 +67,7 @@ def rk4_step_function(
         k4 = f(x4, u + fric(x4))
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     outs = [x, ca.jacobian(x, xi)] if jacobian else [x]
-    return ca.Function("rk4_step", [xi, u], outs)
+    return sx_function("rk4_step", [xi, u], outs)
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class LatencyEKF:
         q_enc = 2 * math.pi / settings.encoder_counts
         self.r_enc = q_enc**2 / 12
         geo = dynamics.sym.geo
-        self.f_cam = ca.Function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
+        self.f_cam = sx_function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
         self.x = np.asarray(xi0, dtype=float).copy()
         self.p = np.asarray(p0, dtype=float).copy()
         # (x_post, P_post, u applied after, encoder reading) per step, newest last.

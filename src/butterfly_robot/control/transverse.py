@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.planning.orbit import _reduced_solution
 from butterfly_robot.planning.reduced import ReducedDynamics
 
@@ -94,7 +95,7 @@ class TransverseLinearization:
         grad = ca.jacobian(jdot, args)
         zero = {y: 0, yd: 0, i_sym: 0, v: 0}
         grad0 = ca.substitute(grad, ca.vertcat(*zero.keys()), ca.DM.zeros(4))
-        self._f_row3 = ca.Function("row3", [phi, vd, p], [grad0])
+        self._f_row3 = sx_function("row3", [phi, vd, p], [grad0])
 
     @staticmethod
     def _pfl(reduced: ReducedDynamics, xi: Any, v: Any) -> tuple[Any, Any]:

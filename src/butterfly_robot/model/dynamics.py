@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.geometry import Geometry, SymbolicGeometry
 from butterfly_robot.model.parameters import RobotParameters
 
@@ -146,7 +147,7 @@ def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> Symboli
     fn = ca.dot(rot @ geo.normal, total)
     fs = ca.dot(rot @ geo.tau, total)
     xi = ca.vertcat(theta, geo.phi, theta_dot, varphi_dot)
-    force_of_qdd = ca.Function("force_of_qdd", [xi, qdd_sym], [fn, fs])
+    force_of_qdd = sx_function("force_of_qdd", [xi, qdd_sym], [fn, fs])
     fn_u, fs_u = force_of_qdd(xi, qdd)
     return SymbolicDynamics(
         geo=geo,
@@ -218,7 +219,7 @@ def thesis_coriolis_rhs(dynamics: Dynamics) -> ca.Function:
     rhs = ca.vertcat(s.u, 0) - cor @ s.q_dot - s.gravity
     qdd = ca.solve(s.mass, rhs)
     xi_dot = ca.vertcat(s.theta_dot, s.varphi_dot / geo.g_prime, qdd[0], qdd[1])
-    return ca.Function("xi_dot_thesis", [s.xi, s.u], [xi_dot])
+    return sx_function("xi_dot_thesis", [s.xi, s.u], [xi_dot])
 
 
 def _as_states(x: ArrayLike, name: str) -> FloatArray:
@@ -253,9 +254,9 @@ class Dynamics:
         self.sym = symbolic_dynamics(params, geometry.sym)
         s = self.sym
         xi, u = s.xi, s.u
-        self.f_xi_dot = ca.Function("xi_dot", [xi, u], [s.xi_dot()])
-        self.f_matrices = ca.Function("matrices", [xi], [s.mass, s.coriolis, s.gravity, s.dmass])
-        self.f_outputs = ca.Function(
+        self.f_xi_dot = sx_function("xi_dot", [xi, u], [s.xi_dot()])
+        self.f_matrices = sx_function("matrices", [xi], [s.mass, s.coriolis, s.gravity, s.dmass])
+        self.f_outputs = sx_function(
             "outputs",
             [xi, u],
             [s.qdd, s.energy, s.normal_force, s.friction_force, s.ball_spin, geometry.sym.g],

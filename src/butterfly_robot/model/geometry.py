@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot.errors import ConvergenceError, FrameGeometryError
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.shapes import Shape
 
 __all__ = [
@@ -197,7 +198,7 @@ class Geometry:
         self.rolling_radius = float(rolling_radius)
         self.sym = symbolic_geometry(shape, self.rolling_radius)
         s = self.sym
-        self._f_all = ca.Function(
+        self._f_all = sx_function(
             "geometry",
             [s.phi],
             [
@@ -214,7 +215,7 @@ class Geometry:
                 s.path_curvature,
             ],
         )
-        self._f_g = ca.Function("g", [s.phi], [s.g, s.g_prime])
+        self._f_g = sx_function("g", [s.phi], [s.g, s.g_prime])
         self.symmetry_period = self._symmetry_period()
         if validate:
             self.validate()

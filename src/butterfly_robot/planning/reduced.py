@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.vhc import VHC, CustomVHC, check_one_directional
 
@@ -78,7 +79,7 @@ class ReducedDynamics:
         th_v = vhc.theta(v)
         th1_v = ca.jacobian(th_v, v)
         th2_v = ca.jacobian(th1_v, v)
-        f_theta = ca.Function("Theta", [v, self.p], [th_v, th1_v, th2_v])
+        f_theta = sx_function("Theta", [v, self.p], [th_v, th1_v, th2_v])
         theta_c, th1, th2 = f_theta(geo.g, self.p)
         mass = s.mass
         cor = ca.substitute(
@@ -94,14 +95,14 @@ class ReducedDynamics:
         gamma = grav[1]
         gamma_prime = geo.d_dvarphi(gamma)
         phi = geo.phi
-        self.f_abg = ca.Function(
+        self.f_abg = sx_function(
             "abg",
             [phi, self.p],
             [alpha, beta, gamma, gamma_prime, geo.g, geo.g_prime, theta_c, th1, th2],
         )
         # Quadrature integrands in phi: d/dphi of psi and F use dvarphi = g' dphi.
         psi = ca.SX.sym("psi")
-        self.f_quad = ca.Function(
+        self.f_quad = sx_function(
             "quad",
             [phi, psi, self.p],
             [ca.vertcat(2 * beta / alpha, ca.exp(psi) * 2 * gamma / alpha) * geo.g_prime],
@@ -111,10 +112,10 @@ class ReducedDynamics:
         vdd = -(beta * s.varphi_dot**2 + gamma) / alpha
         qdd_d = ca.vertcat(th1 * vdd + th2 * s.varphi_dot**2, vdd)
         u_ff = (s.mass @ qdd_d + s.coriolis @ s.q_dot + s.gravity)[0]
-        self.f_feedforward = ca.Function("u_ff", [xi, self.p], [u_ff])
-        self.f_vhc_error = ca.Function("vhc_error", [xi, self.p], [s.theta - theta_c])
+        self.f_feedforward = sx_function("u_ff", [xi, self.p], [u_ff])
+        self.f_vhc_error = sx_function("vhc_error", [xi, self.p], [s.theta - theta_c])
         # Reduced-dynamics right-hand side in (phi, varphi_dot).
-        self.f_reduced_rhs = ca.Function(
+        self.f_reduced_rhs = sx_function(
             "reduced_rhs",
             [phi, s.varphi_dot, self.p],
             [ca.vertcat(s.varphi_dot / geo.g_prime, vdd)],

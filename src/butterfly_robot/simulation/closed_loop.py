@@ -31,13 +31,13 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._version import __version__
 from butterfly_robot.control.controller import TransverseController
 from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.simulation.results import Event, SimulationResult
 from butterfly_robot.simulation.simulator import _params_dict
@@ -262,7 +262,7 @@ def simulate_closed_loop(
         smoothing=FRICTION_SMOOTHING,
     )
     pd = plant.dynamics
-    f_out = ca.Function(
+    f_out = sx_function(
         "plant_out",
         [pd.sym.xi, pd.sym.u],
         [pd.sym.normal_force, pd.sym.friction_force, pd.sym.energy, pd.sym.geo.g, pd.sym.world_pos],

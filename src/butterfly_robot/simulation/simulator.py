@@ -23,12 +23,12 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot._version import __version__
+from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
 from butterfly_robot.simulation.controllers import Controller
@@ -114,12 +114,12 @@ class _Model:
         s = d.sym
         self.dynamics = d
         self.f_rhs = d.f_xi_dot
-        self.f_forces = ca.Function(
+        self.f_forces = sx_function(
             "forces", [s.xi, s.u], [s.normal_force, s.friction_force, s.energy, s.geo.g]
         )
         self.reduced = reduced
         if reduced is not None:
-            self.f_alpha = ca.Function(
+            self.f_alpha = sx_function(
                 "alpha_phi", [s.geo.phi, reduced.p], [reduced.f_abg(s.geo.phi, reduced.p)[0]]
             )
 

@@ -1,0 +1,340 @@
+"""Designing a VHC: optimize the coefficients of a family and the launch speed together.
+
+Objectives (minimized over one period of the nominal orbit):
+
+* ``peak_speed``: ``max varphi_dot`` (rad/s), a slower ball eases the camera;
+* ``friction``: ``max |F_s| / F_n``, the friction coefficient the materials must give;
+* ``torque``: ``max |u|`` (N m), what the motor must deliver;
+* ``weighted``: ``w_speed * speed / 10 + w_friction * mu + w_torque * u / 0.1`` (each term
+  scaled to be of order one on the thesis' robot).
+
+Constraints (all inequalities, checked on the orbit samples):
+``F_n >= normal_force_margin``, ``mu <= mu_max``, ``|u| <= torque_limit``,
+``alpha >= alpha_margin`` over the period, ``period_min <= T <= period_max``,
+``varphi_dot >= speed_margin`` (the ball keeps rolling with margin over the saddles),
+and, with ``pattern=True``, the centre/saddle pattern of the planning issue.
+
+The search uses COBYLA, a derivative-free method for inequality constraints. The
+objectives are maxima over an orbit (non-smooth where the maximizer jumps) and
+undefined where no rolling orbit exists, so a derivative-free method with constraint
+values that stay finite everywhere is more robust than a gradient method (see
+``docs/decisions.md``). Each evaluation reuses one symbolic model with the VHC
+coefficients as parameters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+
+from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.model.dynamics import Dynamics
+from butterfly_robot.planning.feasibility import (
+    _thesis_pattern,
+    find_equilibria,
+    minimal_launch_speed,
+)
+from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
+from butterfly_robot.planning.reduced import ReducedDynamics
+from butterfly_robot.planning.vhc import VHC, AtanVHC, CustomVHC, FourierVHC, SineVHC
+
+__all__ = ["OBJECTIVES", "DesignConstraints", "DesignResult", "design_vhc", "evaluate_design"]
+
+FloatArray = NDArray[np.float64]
+
+OBJECTIVES = ("peak_speed", "friction", "torque", "weighted")
+#: Samples of the orbit on which objectives and constraints are evaluated.
+ORBIT_POINTS = 201
+#: Penalty value of a constraint where no rolling orbit exists.
+NO_ORBIT = -1.0
+
+
+@dataclass(frozen=True)
+class DesignConstraints:
+    """Inequality constraints of the design (``None`` switches one off)."""
+
+    normal_force_margin: float = 0.0
+    mu_max: float | None = None
+    torque_limit: float | None = 0.1
+    alpha_margin: float = 0.0
+    period_min: float | None = None
+    period_max: float | None = None
+    speed_margin: float = 1.0
+    pattern: bool = True
+    weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """The optimum (or the reason there is none).
+
+    ``success`` is True when COBYLA ended with every constraint satisfied.
+    """
+
+    success: bool
+    message: str
+    family: str
+    vhc: VHC | None
+    launch_speed: float
+    objective: str
+    value: float
+    metrics: dict[str, float]
+    evaluations: int
+    constraints: DesignConstraints = field(default_factory=DesignConstraints)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "success": self.success,
+            "message": self.message,
+            "family": self.family,
+            "vhc": self.vhc.to_config() if self.vhc is not None else None,
+            "launch_speed_rad_s": self.launch_speed,
+            "objective": self.objective,
+            "value": self.value,
+            "metrics": self.metrics,
+            "evaluations": self.evaluations,
+            "constraints": asdict(self.constraints),
+        }
+
+
+def _family(family: str, harmonics: int) -> tuple[ca.SX, Any, np.ndarray, Any]:
+    """Symbolic parameters, the custom VHC, a start point and a builder of the final VHC."""
+    if family == "sine":
+        p = ca.SX.sym("c")
+        return (
+            p,
+            CustomVHC(lambda v: v - p * ca.sin(2 * v), name="sine"),
+            np.array([0.3]),
+            (lambda x: SineVHC(float(x[0]))),
+        )
+    if family == "fourier":
+        p = ca.SX.sym("c", harmonics)
+        start = np.zeros(harmonics)
+        start[0] = -0.3
+
+        def fourier(v: Any) -> Any:
+            return v + sum(p[k] * ca.sin(2 * (k + 1) * v) for k in range(harmonics))
+
+        return (
+            p,
+            CustomVHC(fourier, name="fourier"),
+            start,
+            (lambda x: FourierVHC(tuple(float(c) for c in x))),
+        )
+    if family == "atan":
+        p = ca.SX.sym("k", harmonics + 1)
+        start = np.zeros(harmonics + 1)
+        start[0], start[1] = 1.0, 0.3
+
+        def atan(v: Any) -> Any:
+            s = sum(p[i + 1] * ca.sin(2 * (i + 1) * v) for i in range(harmonics))
+            return v - p[0] * ca.atan(s)
+
+        return (
+            p,
+            CustomVHC(atan, name="atan"),
+            start,
+            (lambda x: AtanVHC(float(x[0]), tuple(float(c) for c in x[1:]))),
+        )
+    raise ValueError(f"`family` must be one of 'sine', 'fourier', 'atan', got {family!r}")
+
+
+def evaluate_design(
+    reduced: ReducedDynamics, launch_speed: float, points: int = ORBIT_POINTS
+) -> tuple[dict[str, float], NominalOrbit | None]:
+    """Metrics of one candidate (``reduced`` already at its parameter values).
+
+    Keys: ``alpha_min``, ``min_launch_speed``, ``pattern`` (1/0), and when a rolling orbit
+    exists ``peak_speed``, ``speed_min``, ``friction``, ``torque``, ``normal_force_min``,
+    ``period``.
+    """
+    metrics: dict[str, float] = {}
+    c = reduced.coefficients_phi(np.linspace(0, reduced.period, 1024, endpoint=False))
+    metrics["alpha_min"] = float(np.min(c["alpha"]))
+    if metrics["alpha_min"] <= 0:
+        return metrics, None
+    metrics["pattern"] = float(_thesis_pattern(find_equilibria(reduced, 0.0)))
+    metrics["min_launch_speed"] = minimal_launch_speed(reduced, 0.0)
+    if launch_speed <= metrics["min_launch_speed"]:
+        return metrics, None
+    try:
+        orbit = nominal_orbit(reduced, 0.0, launch_speed, points)
+    except ConvergenceError:
+        return metrics, None
+    metrics.update(
+        peak_speed=float(np.max(orbit.varphi_dot)),
+        speed_min=float(np.min(orbit.varphi_dot)),
+        friction=orbit.friction_coefficient_required,
+        torque=float(np.max(np.abs(orbit.u))),
+        normal_force_min=float(np.min(orbit.normal_force)),
+        period=orbit.period,
+    )
+    return metrics, orbit
+
+
+def _objective_value(objective: str, m: dict[str, float], w: tuple[float, float, float]) -> float:
+    if objective == "weighted":
+        return w[0] * m["peak_speed"] / 10 + w[1] * m["friction"] + w[2] * m["torque"] / 0.1
+    key = {"peak_speed": "peak_speed", "friction": "friction", "torque": "torque"}[objective]
+    return m[key]
+
+
+def _constraint_values(m: dict[str, float], cons: DesignConstraints) -> list[float]:
+    """Each value >= 0 when satisfied; finite everywhere (NO_ORBIT where no orbit exists)."""
+    has_orbit = "friction" in m
+    vals = [m["alpha_min"] - cons.alpha_margin if m["alpha_min"] > cons.alpha_margin else -1.0]
+    if cons.pattern:
+        vals.append(1.0 if m.get("pattern", 0.0) > 0 else -1.0)
+    if not has_orbit:
+        return [*vals, NO_ORBIT]
+    vals.append(m["speed_min"] - cons.speed_margin)
+    vals.append((m["normal_force_min"] - cons.normal_force_margin) * 100)
+    if cons.mu_max is not None:
+        mu = m["friction"] if math.isfinite(m["friction"]) else 10.0
+        vals.append(cons.mu_max - mu)
+    if cons.torque_limit is not None:
+        vals.append((cons.torque_limit - m["torque"]) * 10)
+    if cons.period_min is not None:
+        vals.append(m["period"] - cons.period_min)
+    if cons.period_max is not None:
+        vals.append(cons.period_max - m["period"])
+    return vals
+
+
+def design_vhc(
+    dynamics: Dynamics,
+    family: str = "sine",
+    objective: str = "friction",
+    constraints: DesignConstraints | None = None,
+    *,
+    harmonics: int = 2,
+    starts: list[NDArray[np.float64]] | None = None,
+    max_evaluations: int = 300,
+) -> DesignResult:
+    """Optimize a VHC family and the launch speed for ``objective`` under ``constraints``.
+
+    The objectives are maxima over the orbit and have several local optima, so COBYLA
+    runs from several ``starts`` (coefficient vectors; default: three spread over the
+    family's usual range) and the best feasible end point is kept. Each start's launch
+    speed begins 0.3 rad/s plus 5 % above its minimal launch speed.
+
+    Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
+    and a message that names the violated constraints, not with an exception.
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
+    cons = constraints if constraints is not None else DesignConstraints()
+    p, custom, x0, build = _family(family, harmonics)
+    if starts is None:
+        starts = [x0 * s for s in (0.4, 1.0, 1.4)]
+    base = ReducedDynamics(dynamics, custom, parameters=p)
+    n = x0.size
+    cache: dict[tuple[float, ...], dict[str, float]] = {}
+
+    def metrics_at(z: FloatArray) -> dict[str, float]:
+        key = tuple(np.round(z, 12))
+        if key not in cache:
+            rd = base.with_parameters(z[:n])
+            cache[key] = evaluate_design(rd, float(z[n]))[0]
+        return cache[key]
+
+    # Penalize the objective outside the region with an orbit so COBYLA's merit stays finite.
+    def fun(z: FloatArray) -> float:
+        m = metrics_at(z)
+        if "friction" not in m or not math.isfinite(m["friction"]):
+            return 10.0
+        return _objective_value(objective, m, cons.weights)
+
+    ncons = len(_constraint_names(cons, True))
+    cobyla_cons = [
+        {
+            "type": "ineq",
+            "fun": (lambda z, i=i: _padded(_constraint_values(metrics_at(z), cons), ncons)[i]),
+        }
+        for i in range(ncons)
+    ]
+    best: tuple[float, FloatArray, str] | None = None
+    z = np.append(x0, 1.0)
+    for s in starts:
+        s = np.asarray(s, dtype=float)
+        vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
+        z0 = np.append(s, 1.05 * vmin + 0.3)
+        res = minimize(
+            fun,
+            z0,
+            method="COBYLA",
+            constraints=cobyla_cons,
+            options={"maxiter": max_evaluations, "rhobeg": 0.05, "tol": 1e-7},
+        )
+        zs = np.asarray(res.x, dtype=float)
+        ms = metrics_at(zs)
+        ok = all(v >= -1e-6 for v in _constraint_values(ms, cons)) and "friction" in ms
+        if ok and (best is None or fun(zs) < best[0]):
+            best = (fun(zs), zs, str(res.message))
+        z = zs if best is None else best[1]
+    m = metrics_at(z)
+    vals = _constraint_values(m, cons)
+    feasible = best is not None
+    names = _constraint_names(cons, "friction" in m)
+    if not feasible:
+        # Name what blocks the least infeasible candidate that had a rolling orbit.
+        with_orbit = [mm for mm in cache.values() if "friction" in mm]
+        if with_orbit:
+            m = max(with_orbit, key=lambda mm: min(_constraint_values(mm, cons)))
+            vals = _constraint_values(m, cons)
+            names = _constraint_names(cons, True)
+        bad = [nm for nm, v in zip(names, vals, strict=False) if v < -1e-6]
+        return DesignResult(
+            False,
+            "no feasible design found: violated " + ", ".join(bad) + " (relax the constraints or "
+            "change the family)",
+            family,
+            None,
+            float(z[n]),
+            objective,
+            math.nan,
+            m,
+            len(cache),
+            cons,
+        )
+    return DesignResult(
+        True,
+        f"best of {len(starts)} starts after {len(cache)} evaluations ({best[2] if best else ''})",
+        family,
+        build(z[:n]),
+        float(z[n]),
+        objective,
+        _objective_value(objective, m, cons.weights),
+        m,
+        len(cache),
+        cons,
+    )
+
+
+def _padded(vals: list[float], n: int) -> list[float]:
+    # Without an orbit there are fewer constraints; repeat the no-orbit penalty.
+    return vals + [NO_ORBIT] * (n - len(vals)) if len(vals) < n else vals[:n]
+
+
+def _constraint_names(cons: DesignConstraints, has_orbit: bool) -> list[str]:
+    names = ["alpha >= margin"]
+    if cons.pattern:
+        names.append("centre/saddle pattern")
+    if not has_orbit:
+        return [*names, "a rolling orbit (launch above the minimal speed)"]
+    names += ["varphi_dot >= speed margin", "F_n >= margin"]
+    if cons.mu_max is not None:
+        names.append("mu <= mu_max")
+    if cons.torque_limit is not None:
+        names.append("|u| <= torque limit")
+    if cons.period_min is not None:
+        names.append("period >= period_min")
+    if cons.period_max is not None:
+        names.append("period <= period_max")
+    return names

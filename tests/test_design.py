@@ -1,0 +1,79 @@
+"""VHC design: optimality, constraints at the optimum, infeasible requests."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from butterfly_robot import SineVHC, load_config
+from butterfly_robot.cli.main import main
+from butterfly_robot.planning import ReducedDynamics, nominal_orbit, sine_admissible_interval
+from butterfly_robot.planning.design import DesignConstraints, design_vhc, evaluate_design
+
+
+@pytest.fixture(scope="module")
+def best_friction(robot):
+    return design_vhc(robot.dynamics, "sine", "friction")
+
+
+def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_friction):
+    res = best_friction
+    assert res.success, res.message
+    c = res.vhc.c
+    (lo, hi), = sine_admissible_interval(robot.dynamics, (0.0, 0.6), points=13).intervals
+    assert lo <= c <= hi
+    thesis = nominal_orbit(ReducedDynamics(robot.dynamics, SineVHC(0.49)), 0.0, 4.3)
+    assert res.value <= thesis.friction_coefficient_required
+
+
+def test_friction_optimum_is_local(robot, best_friction):
+    """Perturbing c by +-1e-3 (same launch) is worse or violates a constraint."""
+    res = best_friction
+    cons = res.constraints
+    for dc in (-1e-3, 1e-3):
+        rd = ReducedDynamics(robot.dynamics, SineVHC(res.vhc.c + dc))
+        m, orbit = evaluate_design(rd, res.launch_speed)
+        feasible = orbit is not None and m["pattern"] > 0 and m["speed_min"] >= cons.speed_margin
+        if feasible:
+            assert m["friction"] >= res.value - 1e-4
+
+
+def test_constraints_hold_on_a_fine_grid(robot, best_friction):
+    res = best_friction
+    rd = ReducedDynamics(robot.dynamics, res.vhc)
+    orbit = nominal_orbit(rd, 0.0, res.launch_speed, points=4001)
+    cons = res.constraints
+    assert np.min(orbit.normal_force) >= cons.normal_force_margin - 1e-9
+    assert np.max(np.abs(orbit.u)) <= cons.torque_limit + 1e-9
+    assert np.min(orbit.varphi_dot) >= cons.speed_margin - 1e-3
+    assert orbit.friction_coefficient_required == pytest.approx(res.value, rel=2e-2)
+
+
+def test_infeasible_request_ends_with_a_message(robot):
+    res = design_vhc(robot.dynamics, "sine", "friction",
+                     DesignConstraints(normal_force_margin=1.0), max_evaluations=40)
+    assert not res.success
+    assert "F_n >= margin" in res.message
+
+
+def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
+    out = tmp_path / "found.toml"
+    rc = main(["design-vhc", "--family", "sine", "--objective", "torque", "--json",
+               "--export", str(out)])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["success"]
+    cfg = load_config(out)
+    assert cfg.vhc.c == pytest.approx(data["vhc"]["c"])
+    assert main(["plan", "--config", str(out), "--json"]) == 0
+    planned = json.loads(capsys.readouterr().out)
+    assert planned["torque_peak_Nm"] == pytest.approx(data["metrics"]["torque"], rel=2e-2)
+
+
+def test_infeasible_cli_is_not_a_traceback(capsys):
+    rc = main(["design-vhc", "--normal-force-margin", "1.0"])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "no feasible design found" in captured.out
+    assert "Traceback" not in captured.err
