@@ -71,7 +71,8 @@ def main(fast: bool = False, plot: Path | None = None) -> dict[str, object]:
     print(f"\nPareto front (friction vs torque) of {len(arr)} feasible sine designs:")
     for p in front:
         print(
-            f"  mu {p[0]:.3f}  |u| {p[1]:.4f} N m  peak vd {p[2]:.2f} rad/s  (c = {p[3]:.3f}, launch {p[4]:.3f})"
+            f"  mu {p[0]:.3f}  |u| {p[1]:.4f} N m  peak vd {p[2]:.2f} rad/s"
+            f"  (c = {p[3]:.3f}, launch {p[4]:.3f})"
         )
     results["pareto"] = front.tolist()
     if plot is not None:

@@ -22,7 +22,7 @@ def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_frictio
     res = best_friction
     assert res.success, res.message
     c = res.vhc.c
-    (lo, hi), = sine_admissible_interval(robot.dynamics, (0.0, 0.6), points=13).intervals
+    ((lo, hi),) = sine_admissible_interval(robot.dynamics, (0.0, 0.6), points=13).intervals
     assert lo <= c <= hi
     thesis = nominal_orbit(ReducedDynamics(robot.dynamics, SineVHC(0.49)), 0.0, 4.3)
     assert res.value <= thesis.friction_coefficient_required
@@ -52,16 +52,22 @@ def test_constraints_hold_on_a_fine_grid(robot, best_friction):
 
 
 def test_infeasible_request_ends_with_a_message(robot):
-    res = design_vhc(robot.dynamics, "sine", "friction",
-                     DesignConstraints(normal_force_margin=1.0), max_evaluations=40)
+    res = design_vhc(
+        robot.dynamics,
+        "sine",
+        "friction",
+        DesignConstraints(normal_force_margin=1.0),
+        max_evaluations=40,
+    )
     assert not res.success
     assert "F_n >= margin" in res.message
 
 
 def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
     out = tmp_path / "found.toml"
-    rc = main(["design-vhc", "--family", "sine", "--objective", "torque", "--json",
-               "--export", str(out)])
+    rc = main(
+        ["design-vhc", "--family", "sine", "--objective", "torque", "--json", "--export", str(out)]
+    )
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["success"]
     cfg = load_config(out)
