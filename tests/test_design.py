@@ -10,7 +10,12 @@ import pytest
 from butterfly_robot import SineVHC, load_config
 from butterfly_robot.cli.main import main
 from butterfly_robot.planning import ReducedDynamics, nominal_orbit, sine_admissible_interval
-from butterfly_robot.planning.design import DesignConstraints, design_vhc, evaluate_design
+from butterfly_robot.planning.design import (
+    REPORT_POINTS,
+    DesignConstraints,
+    design_vhc,
+    evaluate_design,
+)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +39,7 @@ def test_friction_optimum_is_local(robot, best_friction):
     cons = res.constraints
     for dc in (-1e-3, 1e-3):
         rd = ReducedDynamics(robot.dynamics, SineVHC(res.vhc.c + dc))
-        m, orbit = evaluate_design(rd, res.launch_speed)
+        m, orbit = evaluate_design(rd, res.launch_speed, REPORT_POINTS)
         feasible = orbit is not None and m["pattern"] > 0 and m["speed_min"] >= cons.speed_margin
         if feasible:
             assert m["friction"] >= res.value - 1e-4

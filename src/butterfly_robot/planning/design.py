@@ -50,7 +50,9 @@ FloatArray = NDArray[np.float64]
 
 OBJECTIVES = ("peak_speed", "friction", "torque", "weighted")
 #: Samples of the orbit on which objectives and constraints are evaluated.
-ORBIT_POINTS = 201
+ORBIT_POINTS = 401
+#: Samples for the reported metrics of the optimum (peaks are sharp).
+REPORT_POINTS = 4001
 #: Penalty value of a constraint where no rolling orbit exists.
 NO_ORBIT = -1.0
 
@@ -303,6 +305,8 @@ def design_vhc(
             len(cache),
             cons,
         )
+    # Report the optimum on a fine grid: the objectives are peaks over the orbit.
+    m = evaluate_design(base.with_parameters(z[:n]), float(z[n]), REPORT_POINTS)[0]
     return DesignResult(
         True,
         f"best of {len(starts)} starts after {len(cache)} evaluations ({best[2] if best else ''})",
