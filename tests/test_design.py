@@ -71,7 +71,18 @@ def test_infeasible_request_ends_with_a_message(robot):
 def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
     out = tmp_path / "found.toml"
     rc = main(
-        ["design-vhc", "--family", "sine", "--objective", "torque", "--json", "--export", str(out)]
+        [
+            "design-vhc",
+            "--family",
+            "sine",
+            "--objective",
+            "torque",
+            "--json",
+            "--max-evaluations",
+            "40",
+            "--export",
+            str(out),
+        ]
     )
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["success"]

@@ -114,7 +114,12 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
         weights=(args.weights[0], args.weights[1], args.weights[2]),
     )
     res = design_vhc(
-        Robot(cfg.params).dynamics, args.family, args.objective, cons, harmonics=args.harmonics
+        Robot(cfg.params).dynamics,
+        args.family,
+        args.objective,
+        cons,
+        harmonics=args.harmonics,
+        max_evaluations=args.max_evaluations,
     )
     data = res.to_dict()
     if res.success and res.vhc is not None:
@@ -169,6 +174,13 @@ def register_design(sub: Any, common: Callable[[argparse.ArgumentParser], None])
     )
     p.add_argument(
         "--no-pattern", action="store_true", help="do not require the centre/saddle pattern"
+    )
+    p.add_argument(
+        "--max-evaluations",
+        type=int,
+        default=300,
+        metavar="N",
+        help="COBYLA iterations per start (default 300)",
     )
     p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
     p.set_defaults(func=_cmd_design_vhc)
