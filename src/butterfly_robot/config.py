@@ -170,16 +170,8 @@ class RobotConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The TOML document that rebuilds this configuration."""
-        p = self.params
         return {
-            "ball": {
-                "mass": p.ball.mass,
-                "radius": p.ball.radius,
-                "half_gap": p.ball.half_gap,
-                "inertia": p.ball.inertia,
-            },
-            "frame": {"inertia": p.frame_inertia, **p.shape.to_config()},
-            "environment": {"gravity": p.gravity},
+            **self.params.to_dict(),
             "vhc": self.vhc.to_config(),
             "launch": {"varphi": self.launch.varphi, "varphi_dot": self.launch.varphi_dot},
             "control": {"q": list(self.control.q), "r": self.control.r},

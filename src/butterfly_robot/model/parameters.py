@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from butterfly_robot.errors import ConfigError
 from butterfly_robot.model.shapes import Butterfly, Shape
@@ -96,6 +97,29 @@ class RobotParameters:
     def rolling_radius(self) -> float:
         """Effective rolling radius R (m)."""
         return self.ball.rolling_radius
+
+    def to_dict(self, *, strict: bool = True) -> dict[str, Any]:
+        """The ``[ball]``, ``[frame]`` and ``[environment]`` tables of these parameters.
+
+        A shape that cannot be written to TOML (a ``CustomShape``) raises with
+        ``strict=True`` and is recorded by its name otherwise (for run metadata).
+        """
+        try:
+            shape = self.shape.to_config()
+        except ValueError:
+            if strict:
+                raise
+            shape = {"shape": self.shape.name}
+        return {
+            "ball": {
+                "mass": self.ball.mass,
+                "radius": self.ball.radius,
+                "half_gap": self.ball.half_gap,
+                "inertia": self.ball.inertia,
+            },
+            "frame": {"inertia": self.frame_inertia, **shape},
+            "environment": {"gravity": self.gravity},
+        }
 
     def perturbed(
         self,

@@ -360,21 +360,7 @@ def _assemble(
 
 
 def _params_dict(robot: Robot) -> dict[str, Any]:
-    p = robot.params
-    try:
-        shape = p.shape.to_config()
-    except ValueError:
-        shape = {"shape": p.shape.name}
-    return {
-        "ball": {
-            "mass": p.ball.mass,
-            "radius": p.ball.radius,
-            "half_gap": p.ball.half_gap,
-            "inertia": p.ball.inertia,
-        },
-        "frame": {"inertia": p.frame_inertia, **shape},
-        "environment": {"gravity": p.gravity},
-    }
+    return robot.params.to_dict(strict=False)
 
 
 def simulate_reduced(
