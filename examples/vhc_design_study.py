@@ -18,7 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from butterfly_robot import AtanVHC, Robot, SineVHC
-from butterfly_robot.planning import ReducedDynamics, minimal_launch_speed
+from butterfly_robot.planning import (
+    ReducedDynamics,
+    find_equilibria,
+    minimal_launch_speed,
+    nominal_orbit,
+)
 from butterfly_robot.planning.design import design_vhc, evaluate_design
 
 
@@ -37,10 +42,20 @@ def main(fast: bool = False, plot: Path | None = None) -> dict[str, object]:
     m, _ = evaluate_design(thesis, 4.3)
     print(row("thesis: sine c = 0.49", m, 4.3))
     results["thesis"] = m
+    # On this robot the atan VHC has a saddle at varphi = 0: launch it from its first
+    # centre, where the ball is fastest, 5 % above the minimal speed there.
     atan = ReducedDynamics(robot.dynamics, AtanVHC())
-    launch = 1.05 * minimal_launch_speed(atan, 0.0)
-    m, _ = evaluate_design(atan, launch)
-    print(row("real robot: atan (1.007; .640 .251 .116)", m, launch))
+    centre = next(e.varphi for e in find_equilibria(atan) if e.kind == "centre")
+    launch = 1.05 * minimal_launch_speed(atan, centre)
+    orbit = nominal_orbit(atan, centre, launch)
+    s = orbit.summary()
+    m = {
+        "peak_speed": s["varphi_dot_max_rad_s"],
+        "friction": s["friction_coefficient_required"],
+        "torque": s["torque_peak_Nm"],
+        "speed_min": s["varphi_dot_min_rad_s"],
+    }
+    print(row(f"real robot: atan, launched at {centre:.3f} rad", m, launch))
     results["atan"] = m
     for objective in ("peak_speed", "friction", "torque"):
         res = design_vhc(robot.dynamics, "sine", objective, max_evaluations=60 if fast else 300)

@@ -102,14 +102,20 @@ class RobustnessResult:
             for p in q
         }
 
+    def failures(self) -> dict[str, int]:
+        """Failed runs by cause (``stopped_rolling``: completed, but varphi_dot changed sign)."""
+        out: dict[str, int] = {}
+        for r in self.runs:
+            if not r.success:
+                cause = "stopped_rolling" if r.status == "completed" else r.status
+                out[cause] = out.get(cause, 0) + 1
+        return out
+
     def summary(self) -> dict[str, Any]:
         return {
             "runs": len(self.runs),
             "success_rate": self.success_rate,
-            "failures": {
-                s: sum(1 for r in self.runs if not r.success and r.status == s)
-                for s in sorted({r.status for r in self.runs})
-            },
+            "failures": self.failures(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
             "mu_required_p99": float(np.percentile([r.mu_required for r in self.runs], 99)),
             "spec": asdict(self.spec),
