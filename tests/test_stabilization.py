@@ -212,3 +212,28 @@ def test_config_loop_and_control_tables(tmp_path):
     assert opts.torque_limit is None  # parts not named stay off
     assert loop_options(cfg.loop, realistic=True).torque_limit == 0.1
     assert RobotConfig.from_dict(cfg.to_dict()).loop == cfg.loop
+
+
+def test_robustness_statistics_from_runs():
+    from butterfly_robot.simulation.robustness import (
+        RobustnessResult,
+        RobustnessRun,
+        RobustnessSpec,
+    )
+
+    def run(i, status, one_way, err):
+        return RobustnessRun(
+            i, 0.0, 0.0, (0.0, 0.0, 0.0), status, one_way, 1.0, (err, err, err), 0.2
+        )
+
+    runs = (
+        run(0, "completed", True, 1e-3),
+        run(1, "completed", True, 3e-3),
+        run(2, "slipped", True, 0.5),
+        run(3, "completed", False, 0.1),
+    )
+    res = RobustnessResult(RobustnessSpec(runs=4), runs)
+    assert res.success_rate == 0.5
+    assert res.failures() == {"slipped": 1, "stopped_rolling": 1}
+    p50 = res.final_error_percentiles((50,))["p50"]["y_rad"]
+    assert p50 == pytest.approx(2e-3)  # only successful runs count
