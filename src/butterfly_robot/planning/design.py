@@ -53,6 +53,10 @@ OBJECTIVES = ("peak_speed", "friction", "torque", "weighted")
 ORBIT_POINTS = 401
 #: Samples for the reported metrics of the optimum (peaks are sharp).
 REPORT_POINTS = 4001
+#: Launch margins above the minimal launch speed (rad/s) tried by the pre-scan.
+LAUNCH_MARGINS = (0.1, 0.4, 0.9)
+#: COBYLA runs, from the best points of the pre-scan.
+COBYLA_STARTS = 2
 #: Penalty value of a constraint where no rolling orbit exists.
 NO_ORBIT = -1.0
 
@@ -221,10 +225,11 @@ def design_vhc(
 ) -> DesignResult:
     """Optimize a VHC family and the launch speed for ``objective`` under ``constraints``.
 
-    The objectives are maxima over the orbit and have several local optima, so COBYLA
-    runs from several ``starts`` (coefficient vectors; default: three spread over the
-    family's usual range) and the best feasible end point is kept. Each start's launch
-    speed begins 0.3 rad/s plus 5 % above its minimal launch speed.
+    The objectives are maxima over the orbit and have several local optima. A coarse
+    pre-scan evaluates ``starts`` (coefficient vectors; default: eight spread over the
+    family's usual range), each at three launch margins above its minimal speed. COBYLA
+    then runs from the two best feasible points of the scan (or from the least
+    infeasible ones), and the best feasible end point is kept.
 
     Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
     and a message that names the violated constraints, not with an exception.
@@ -234,7 +239,7 @@ def design_vhc(
     cons = constraints if constraints is not None else DesignConstraints()
     p, custom, x0, build = _family(family, harmonics)
     if starts is None:
-        starts = [x0 * s for s in (0.4, 1.0, 1.4)]
+        starts = [x0 * s for s in np.linspace(0.2, 2.0, 8)]
     base = ReducedDynamics(dynamics, custom, parameters=p)
     n = x0.size
     cache: dict[tuple[float, ...], dict[str, float]] = {}
@@ -261,12 +266,19 @@ def design_vhc(
         }
         for i in range(ncons)
     ]
-    best: tuple[float, FloatArray, str] | None = None
-    z = np.append(x0, 1.0)
+    scan: list[tuple[bool, float, FloatArray]] = []
     for s in starts:
         s = np.asarray(s, dtype=float)
         vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
-        z0 = np.append(s, 1.05 * vmin + 0.3)
+        for margin in LAUNCH_MARGINS:
+            zc = np.append(s, vmin + margin)
+            vals_c = _constraint_values(metrics_at(zc), cons)
+            ok_c = all(v >= 0 for v in vals_c)
+            scan.append((ok_c, fun(zc) if ok_c else -min(vals_c), zc))
+    scan.sort(key=lambda e: (not e[0], e[1]))
+    best: tuple[float, FloatArray, str] | None = None
+    z = scan[0][2]
+    for _, _, z0 in scan[:COBYLA_STARTS]:
         res = minimize(
             fun,
             z0,
@@ -309,7 +321,8 @@ def design_vhc(
     m = evaluate_design(base.with_parameters(z[:n]), float(z[n]), REPORT_POINTS)[0]
     return DesignResult(
         True,
-        f"best of {len(starts)} starts after {len(cache)} evaluations ({best[2] if best else ''})",
+        f"best of {COBYLA_STARTS} COBYLA runs after {len(cache)} evaluations "
+        f"({best[2] if best else ''})",
         family,
         build(z[:n]),
         float(z[n]),
