@@ -123,7 +123,7 @@ def test_integral_of_motion_constant_over_ten_periods(reduced):
     v0, vd0 = 0.0, 4.3
     iom = reduced.integral_of_motion(v0, vd0)
     geo = reduced.dynamics.geometry
-    p = reduced._p_value
+    p = reduced.parameter_values
 
     def rhs(t, y):
         return np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel()
@@ -141,7 +141,7 @@ def test_integral_of_motion_with_asymmetric_vhc(robot):
     vd0 = 5.0
     iom = rd.integral_of_motion(0.4, vd0)
     geo = robot.geometry
-    p = rd._p_value
+    p = rd.parameter_values
     sol = solve_ivp(
         lambda t, y: np.asarray(rd.f_reduced_rhs(y[0], y[1], p)).ravel(),
         (0, 6.0),

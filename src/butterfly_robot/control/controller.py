@@ -166,12 +166,12 @@ class TransverseController:
         self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
 
     def torque_internal(self, t: float, xi: FloatArray) -> float:
-        return float(self.f_u(xi, self.reduced._p_value)[0])
+        return float(self.f_u(xi, self.reduced.parameter_values)[0])
 
     def transverse_internal(self, xi: ArrayLike) -> FloatArray:
         """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``."""
         arr = np.asarray(xi, dtype=float)
-        out = np.asarray(self.f_u(arr.reshape(-1, 4).T, self.reduced._p_value)[1])
+        out = np.asarray(self.f_u(arr.reshape(-1, 4).T, self.reduced.parameter_values)[1])
         return out.T.reshape((*arr.shape[:-1], 3))
 
     def __call__(self, t: float, x: FloatArray) -> float:

@@ -127,7 +127,7 @@ class TransverseLinearization:
         tt = np.asarray(t, dtype=float)
         phi, vd = self.orbit_state(tt.reshape(-1))
         rows = np.asarray(
-            self._f_row3(phi.reshape(1, -1), vd.reshape(1, -1), self.reduced._p_value)
+            self._f_row3(phi.reshape(1, -1), vd.reshape(1, -1), self.reduced.parameter_values)
         ).reshape(-1, 5)
         n = rows.shape[0]
         a = np.zeros((n, 3, 3))

@@ -154,7 +154,7 @@ def _reduced_solution(
     phi0 = float(geo.phi_from_varphi(varphi0))
     direction = 1.0 if varphi_dot0 >= 0 else -1.0
     phi_end = float(geo.phi_from_varphi(varphi0 + direction * reduced.period))
-    p = reduced._p_value
+    p = reduced.parameter_values
 
     def rhs(t: float, y: FloatArray) -> FloatArray:
         return np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel()

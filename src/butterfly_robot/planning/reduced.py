@@ -60,6 +60,12 @@ class ReducedDynamics:
         function then takes their values as the last argument ``p``. Used to
         scan or optimize a family without rebuilding the model.
 
+    Attributes
+    ----------
+    parameter_values : ndarray
+        Values of ``parameters`` at which every function is evaluated (empty for a
+        fixed VHC); :meth:`with_parameters` returns a copy with other values.
+
     Notes
     -----
     Functions of the contact angle ``phi`` end in ``_phi``; the public ones take
@@ -120,7 +126,7 @@ class ReducedDynamics:
             [phi, s.varphi_dot, self.p],
             [ca.vertcat(s.varphi_dot / geo.g_prime, vdd)],
         )
-        self._p_value = np.zeros(self.p.shape[0])
+        self.parameter_values = np.zeros(self.p.shape[0])
 
     def with_parameters(self, values: ArrayLike) -> ReducedDynamics:
         """A shallow copy evaluated at VHC parameter ``values``."""
@@ -132,14 +138,14 @@ class ReducedDynamics:
                 f"`values` must have {self.p.shape[0]} entries (one per VHC parameter), "
                 f"got {vals.shape[0]}"
             )
-        other._p_value = vals
+        other.parameter_values = vals
         return other
 
     # -- evaluation ------------------------------------------------------------------
     def coefficients_phi(self, phi: ArrayLike) -> dict[str, FloatArray]:
         """alpha, beta, gamma, d gamma/d varphi, varphi, g', Theta, Theta', Theta'' at phi."""
         arr = np.asarray(phi, dtype=float)
-        out = self.f_abg(arr.reshape(1, -1), self._p_value)
+        out = self.f_abg(arr.reshape(1, -1), self.parameter_values)
         keys = (
             "alpha",
             "beta",
@@ -164,7 +170,7 @@ class ReducedDynamics:
     def feedforward_internal(self, xi: ArrayLike) -> FloatArray:
         """Torque of thesis eq. 4.4 (N m) at internal states ``xi`` (``(4,)`` or ``(N, 4)``)."""
         arr = np.asarray(xi, dtype=float)
-        out = np.asarray(self.f_feedforward(arr.reshape(-1, 4).T, self._p_value))
+        out = np.asarray(self.f_feedforward(arr.reshape(-1, 4).T, self.parameter_values))
         return out.reshape(arr.shape[:-1])
 
     def integral_of_motion(self, varphi0: float, varphi_dot0: float) -> IntegralOfMotion:
@@ -204,7 +210,7 @@ class IntegralOfMotion:
         geo = reduced.dynamics.geometry
         phi0 = float(geo.phi_from_varphi(self.varphi0))
         phi_end = float(geo.phi_from_varphi(self.varphi0 + reduced.period))
-        p = reduced._p_value
+        p = reduced.parameter_values
 
         def rhs(phi: float, y: FloatArray) -> FloatArray:
             return np.asarray(reduced.f_quad(phi, y[0], p)).ravel()

@@ -58,7 +58,7 @@ class FeedForward:
         self.reduced = reduced
 
     def torque_internal(self, t: float, xi: NDArray[np.float64]) -> float:
-        return float(self.reduced.f_feedforward(xi, self.reduced._p_value))
+        return float(self.reduced.f_feedforward(xi, self.reduced.parameter_values))
 
     def __call__(self, t: float, x: NDArray[np.float64]) -> float:
         xi = self.reduced.dynamics.to_internal(np.asarray(x, dtype=float))

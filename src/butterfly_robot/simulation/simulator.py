@@ -178,7 +178,7 @@ def simulate(
     model = _Model(robot, reduced)
     torque = _torque_fn(controller, model)
     xi0 = model.dynamics.to_internal(x0)
-    p = reduced._p_value if reduced is not None else np.zeros(0)
+    p = reduced.parameter_values if reduced is not None else np.zeros(0)
     counter = [0]
     last_report = [time.perf_counter()]
 
@@ -321,7 +321,7 @@ def _assemble(
     states = xi.copy()
     states[:, 1] = varphi
     if reduced is not None:
-        p = reduced._p_value
+        p = reduced.parameter_values
         vhc_err = np.asarray(reduced.f_vhc_error(xi.T, p)).ravel()
         try:
             iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
@@ -378,7 +378,7 @@ def simulate_reduced(
     t, varphi, varphi_dot : ndarray, shape (N,)
     """
     geo = reduced.dynamics.geometry
-    p = reduced._p_value
+    p = reduced.parameter_values
     sol = solve_ivp(
         lambda t, y: np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel(),
         (0.0, duration),
