@@ -91,6 +91,7 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
 
     simulate_cmd.register(sub, common)
     register_design(sub, common)
+    register_bench(sub)
 
 
 def _cmd_design_vhc(args: argparse.Namespace) -> int:
@@ -184,3 +185,58 @@ def register_design(sub: Any, common: Callable[[argparse.ArgumentParser], None])
     )
     p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
     p.set_defaults(func=_cmd_design_vhc)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import sys
+
+    from butterfly_robot.perf import run_bench
+
+    res = run_bench(
+        batch=args.batch,
+        repeats=args.repeats,
+        progress=lambda s: print(f"bench: {s}", file=sys.stderr, flush=True),
+    )
+    if args.json:
+        _print_json(res)
+        return 0
+    m = res["machine"]
+    print(f"machine: {m['cpu_count']} cores, {m['processor']}, Python {m['python']}")
+    print(f"{'work':<40} {'package':>12} {'reference':>12} {'ratio':>8}")
+    r, s = res["rhs_us"], res["open_loop_5s_ms"]
+    print(
+        f"{'RHS with feed-forward (us/call)':<40} {r['package']:12.2f} {r['reference']:12.2f} "
+        f"{r['ratio']:8.1f}"
+    )
+    print(
+        f"{'5 s open loop, rtol 1e-9 (ms)':<40} {s['package']:12.1f} {s['reference']:12.1f} "
+        f"{s['ratio']:8.1f}"
+    )
+    print(
+        f"{'  RHS evaluations':<40} {s['package_rhs_evaluations']:12d} "
+        f"{s['reference_rhs_evaluations']:12d}"
+    )
+    print(
+        f"{'30 s stabilized, ideal (ms)':<40} {res['stabilized_30s_ms']['package']:12.1f} "
+        f"{'n/a':>12}"
+    )
+    b = res["batch"]
+    print(
+        f"{'batch: ' + str(b['runs']) + ' stabilized 20 s runs (runs/s)':<40} "
+        f"{b['runs_per_second']:12.2f} {'n/a':>12}"
+    )
+    print(f"{'  projected 1000 runs (s)':<40} {b['projected_1000_runs_s']:12.0f}")
+    print(
+        f"package and reference agree to {s['first_period_agreement_rad']:.2g} rad over the first period"
+    )
+    return 0
+
+
+def register_bench(sub: Any) -> None:
+    p = sub.add_parser("bench", help="speed of the package next to a plain NumPy/SciPy model")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument(
+        "--batch", type=int, default=20, help="stabilized runs in the batch (default 20)"
+    )
+    p.add_argument("--repeats", type=int, default=3, help="repeats per measurement (median)")
+    p.set_defaults(func=_cmd_bench)
