@@ -226,9 +226,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"{b['runs_per_second']:12.2f} {'n/a':>12}"
     )
     print(f"{'  projected 1000 runs (s)':<40} {b['projected_1000_runs_s']:12.0f}")
-    print(
-        f"package and reference agree to {s['first_period_agreement_rad']:.2g} rad over the first period"
-    )
+    agree = s["first_period_agreement_rad"]
+    print(f"package and reference agree to {agree:.2g} rad over the first period")
     return 0
 
 
