@@ -14,6 +14,7 @@ import statistics
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -57,16 +58,15 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
     return statistics.median(times)
 
 
-def _stabilized_run(duration: float) -> int:
+def _stabilized_run(duration: float, compiled: bool = False) -> int:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.simulation import SimulationOptions, on_constraint, simulate
 
     stab = _cached_stabilizer(RobotConfig())
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
     x0[0] += 0.02
-    res = simulate(
-        stab.robot, stab.controller, x0, SimulationOptions(duration=duration), reduced=stab.reduced
-    )
+    opts = SimulationOptions(duration=duration, compiled=compiled)
+    res = simulate(stab.robot, stab.controller, x0, opts, reduced=stab.reduced)
     return res.rhs_evaluations
 
 
@@ -106,8 +106,17 @@ def run_bench(
         for _ in range(100):
             ref.rhs(0.0, xi0)
 
+    from butterfly_robot.compiled import compile_function
+
+    c_fused = compile_function(reduced.feedforward_rhs())
+
+    def pkg_rhs_compiled() -> None:
+        for _ in range(1000):
+            c_fused.first(xi0, p)
+
     say("right-hand side")
     rhs_pkg = _median_time(pkg_rhs, repeats) / 1000
+    rhs_c = _median_time(pkg_rhs_compiled, repeats) / 1000
     rhs_ref = _median_time(ref_rhs, repeats) / 100
 
     say("5 s open-loop simulation")
@@ -118,12 +127,19 @@ def run_bench(
     def pkg_sim() -> None:
         holder["pkg"] = simulate(robot, FeedForward(reduced), x0, opts, reduced=reduced)
 
+    opts_c = replace(opts, compiled=True)
+
+    def pkg_sim_compiled() -> None:
+        holder["pkg_c"] = simulate(robot, FeedForward(reduced), x0, opts_c, reduced=reduced)
+
     def ref_sim() -> None:
         holder["ref"] = solve_ivp(
             ref.rhs, (0.0, 5.0), xi0, method="DOP853", rtol=1e-9, atol=1e-9, dense_output=True
         )
 
     sim_pkg = _median_time(pkg_sim, repeats)
+    pkg_sim_compiled()  # compile (or load) outside the timing
+    sim_c = _median_time(pkg_sim_compiled, repeats)
     sim_ref = _median_time(ref_sim, max(1, repeats - 2))
     # Same trajectory over the first period (before the open-loop error grows).
     period = 1.9482278649687386
@@ -138,14 +154,15 @@ def run_bench(
         )
 
     say("30 s stabilized simulation")
-    _stabilized_run(0.01)  # builds and caches the design outside the timing
+    _stabilized_run(0.01, compiled=True)  # design and compilation outside the timing
     stab30 = _median_time(lambda: _stabilized_run(30.0), repeats)
+    stab30_c = _median_time(lambda: _stabilized_run(30.0, compiled=True), repeats)
 
     say(f"batch of {batch} stabilized 20 s runs")
     workers = os.cpu_count() or 1
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        list(ex.map(_stabilized_run, [20.0] * batch))
+        list(ex.map(_stabilized_run, [20.0] * batch, [True] * batch))
     batch_s = time.perf_counter() - start
     return {
         "machine": {
@@ -155,20 +172,25 @@ def run_bench(
         },
         "rhs_us": {
             "package": rhs_pkg * 1e6,
+            "package_compiled": rhs_c * 1e6,
             "reference": rhs_ref * 1e6,
             "ratio": rhs_ref / rhs_pkg,
+            "ratio_compiled": rhs_ref / rhs_c,
         },
         "open_loop_5s_ms": {
             "package": sim_pkg * 1e3,
+            "package_compiled": sim_c * 1e3,
             "reference": sim_ref * 1e3,
             "ratio": sim_ref / sim_pkg,
+            "ratio_compiled": sim_ref / sim_c,
             "package_rhs_evaluations": holder["pkg"].rhs_evaluations,
             "reference_rhs_evaluations": int(holder["ref"].nfev),
             "first_period_agreement_rad": agreement,
         },
-        "stabilized_30s_ms": {"package": stab30 * 1e3},
+        "stabilized_30s_ms": {"package": stab30 * 1e3, "package_compiled": stab30_c * 1e3},
         "batch": {
             "runs": batch,
+            "compiled": True,
             "duration_s": 20.0,
             "wall_s": batch_s,
             "runs_per_second": batch / batch_s,

@@ -202,30 +202,26 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     m = res["machine"]
     print(f"machine: {m['cpu_count']} cores, {m['processor']}, Python {m['python']}")
-    print(f"{'work':<40} {'package':>12} {'reference':>12} {'ratio':>8}")
-    r, s = res["rhs_us"], res["open_loop_5s_ms"]
+    r, s, st = res["rhs_us"], res["open_loop_5s_ms"], res["stabilized_30s_ms"]
+    print(f"{'work':<36} {'package':>9} {'compiled':>9} {'reference':>10} {'ratio':>7}")
     print(
-        f"{'RHS with feed-forward (us/call)':<40} {r['package']:12.2f} {r['reference']:12.2f} "
-        f"{r['ratio']:8.1f}"
+        f"{'RHS with feed-forward (us/call)':<36} {r['package']:9.2f} {r['package_compiled']:9.2f} "
+        f"{r['reference']:10.2f} {r['ratio_compiled']:7.1f}"
     )
     print(
-        f"{'5 s open loop, rtol 1e-9 (ms)':<40} {s['package']:12.1f} {s['reference']:12.1f} "
-        f"{s['ratio']:8.1f}"
+        f"{'5 s open loop, rtol 1e-9 (ms)':<36} {s['package']:9.1f} {s['package_compiled']:9.1f} "
+        f"{s['reference']:10.1f} {s['ratio_compiled']:7.1f}"
     )
     print(
-        f"{'  RHS evaluations':<40} {s['package_rhs_evaluations']:12d} "
-        f"{s['reference_rhs_evaluations']:12d}"
-    )
-    print(
-        f"{'30 s stabilized, ideal (ms)':<40} {res['stabilized_30s_ms']['package']:12.1f} "
-        f"{'n/a':>12}"
+        f"{'30 s stabilized, ideal (ms)':<36} {st['package']:9.1f} {st['package_compiled']:9.1f} "
+        f"{'n/a':>10}"
     )
     b = res["batch"]
     print(
-        f"{'batch: ' + str(b['runs']) + ' stabilized 20 s runs (runs/s)':<40} "
-        f"{b['runs_per_second']:12.2f} {'n/a':>12}"
+        f"batch of {b['runs']} compiled stabilized 20 s runs: {b['runs_per_second']:.2f} runs/s, "
+        f"1000 runs projected {b['projected_1000_runs_s']:.0f} s"
     )
-    print(f"{'  projected 1000 runs (s)':<40} {b['projected_1000_runs_s']:12.0f}")
+    print("ratio = reference / compiled package")
     agree = s["first_period_agreement_rad"]
     print(f"package and reference agree to {agree:.2g} rad over the first period")
     return 0

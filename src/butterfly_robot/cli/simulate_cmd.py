@@ -117,6 +117,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             torque_limit=args.torque_limit,
             check_contact=not args.no_contact_check,
             progress=progress,
+            compiled=args.compiled,
         )
         result = simulate(robot, controller, x0, sim_opts, reduced=reduced)
     if progress is not None:
@@ -187,6 +188,11 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="end the run when |u| reaches it (ideal loop)",
     )
     p.add_argument("--no-contact-check", action="store_true", help="do not stop when F_n <= 0")
+    p.add_argument(
+        "--compiled",
+        action="store_true",
+        help="evaluate the model as compiled C (needs a C compiler; cached on disk)",
+    )
     p.add_argument(
         "--theta-error",
         type=float,

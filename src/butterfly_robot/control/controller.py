@@ -168,6 +168,14 @@ class TransverseController:
     def torque_internal(self, t: float, xi: FloatArray) -> float:
         return float(self.f_u(xi, self.reduced.parameter_values)[0])
 
+    def compiled_torque(self) -> Any:
+        """``torque_internal`` backed by compiled C (see :mod:`butterfly_robot.compiled`)."""
+        from butterfly_robot.compiled import compile_function
+
+        fn = compile_function(self.f_u)
+        p = self.reduced.parameter_values
+        return lambda t, xi: float(fn.first(xi, p)[0])
+
     def transverse_internal(self, xi: ArrayLike) -> FloatArray:
         """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``."""
         arr = np.asarray(xi, dtype=float)

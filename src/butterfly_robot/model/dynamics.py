@@ -256,6 +256,9 @@ class Dynamics:
         xi, u = s.xi, s.u
         self.f_xi_dot = sx_function("xi_dot", [xi, u], [s.xi_dot()])
         self.f_matrices = sx_function("matrices", [xi], [s.mass, s.coriolis, s.gravity, s.dmass])
+        self.f_forces = sx_function(
+            "forces", [xi, u], [s.normal_force, s.friction_force, s.energy, geometry.sym.g]
+        )
         self.f_outputs = sx_function(
             "outputs",
             [xi, u],

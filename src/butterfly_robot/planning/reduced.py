@@ -106,6 +106,7 @@ class ReducedDynamics:
             [phi, self.p],
             [alpha, beta, gamma, gamma_prime, geo.g, geo.g_prime, theta_c, th1, th2],
         )
+        self.f_alpha = sx_function("alpha_phi", [phi, self.p], [alpha])
         # Quadrature integrands in phi: d/dphi of psi and F use dvarphi = g' dphi.
         psi = ca.SX.sym("psi")
         self.f_quad = sx_function(
@@ -127,6 +128,17 @@ class ReducedDynamics:
             [ca.vertcat(s.varphi_dot / geo.g_prime, vdd)],
         )
         self.parameter_values = np.zeros(self.p.shape[0])
+        self._ff_rhs: ca.Function | None = None
+        self.iom_cache: dict[tuple[float, ...], IntegralOfMotion] = {}
+
+    def feedforward_rhs(self) -> ca.Function:
+        """``xi_dot(xi, p)`` of the full model under the feed-forward torque, as one function."""
+        if self._ff_rhs is None:
+            s = self.dynamics.sym
+            u = self.f_feedforward(s.xi, self.p)
+            xi_dot = ca.substitute(s.xi_dot(), s.u, u)
+            self._ff_rhs = sx_function("xi_dot_ff", [s.xi, self.p], [xi_dot])
+        return self._ff_rhs
 
     def with_parameters(self, values: ArrayLike) -> ReducedDynamics:
         """A shallow copy evaluated at VHC parameter ``values``."""
@@ -139,6 +151,7 @@ class ReducedDynamics:
                 f"got {vals.shape[0]}"
             )
         other.parameter_values = vals
+        other.iom_cache = {}
         return other
 
     # -- evaluation ------------------------------------------------------------------
@@ -174,8 +187,17 @@ class ReducedDynamics:
         return out.reshape(arr.shape[:-1])
 
     def integral_of_motion(self, varphi0: float, varphi_dot0: float) -> IntegralOfMotion:
-        """The integral of motion I0(., .; varphi0, varphi_dot0) of thesis eq. 4.30."""
-        return IntegralOfMotion(self, varphi0, varphi_dot0)
+        """The integral of motion I0(., .; varphi0, varphi_dot0) of thesis eq. 4.30.
+
+        Kept per reference state (its quadrature costs tens of milliseconds); the cache
+        is ``self.iom_cache``, keyed by ``(varphi0, varphi_dot0)`` and the parameter values.
+        """
+        key = (float(varphi0), float(varphi_dot0), *self.parameter_values.tolist())
+        hit = self.iom_cache.get(key)
+        if hit is None:
+            hit = IntegralOfMotion(self, varphi0, varphi_dot0)
+            self.iom_cache[key] = hit
+        return hit
 
 
 @dataclass(frozen=True)
@@ -241,14 +263,22 @@ class IntegralOfMotion:
         """``F`` over one period (rad^2/s^2)."""
         return self._q.f_period
 
-    def psi_and_f(self, varphi: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """``psi(varphi)`` and ``F(varphi)`` for any ``varphi`` (extended by periodicity)."""
+    def psi_and_f(
+        self, varphi: ArrayLike, phi: ArrayLike | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """``psi(varphi)`` and ``F(varphi)`` for any ``varphi`` (extended by periodicity).
+
+        Pass the contact angles ``phi = g^-1(varphi)`` when they are known, to skip the
+        inversion (``g(phi + P) = g(phi) + P``, so the periods of both angles agree).
+        """
         v = np.asarray(varphi, dtype=float)
         per = self.reduced.period
         k = np.floor((v - self.varphi0) / per)
         rem = v - k * per
-        geo = self.reduced.dynamics.geometry
-        phi = geo.phi_from_varphi(rem)
+        if phi is None:
+            phi = self.reduced.dynamics.geometry.phi_from_varphi(rem)
+        else:
+            phi = np.asarray(phi, dtype=float).reshape(v.shape) - k * per
         phi = np.clip(phi, self._q.phi0, self._q.phi_end)
         y = self._q.sol.sol(phi.ravel())
         psi_r = y[0].reshape(v.shape)
@@ -260,9 +290,11 @@ class IntegralOfMotion:
             geom = np.expm1(k * pp) / np.expm1(pp)
         return k * pp + psi_r, fp * geom + np.exp(k * pp) * f_r
 
-    def __call__(self, varphi: ArrayLike, varphi_dot: ArrayLike) -> FloatArray:
-        """``I0`` (rad^2/s^2) at the given states."""
-        psi, f = self.psi_and_f(varphi)
+    def __call__(
+        self, varphi: ArrayLike, varphi_dot: ArrayLike, phi: ArrayLike | None = None
+    ) -> FloatArray:
+        """``I0`` (rad^2/s^2) at the given states (``phi``: their contact angles, if known)."""
+        psi, f = self.psi_and_f(varphi, phi)
         vd = np.asarray(varphi_dot, dtype=float)
         return vd**2 - np.exp(-psi) * (self.varphi_dot0**2 - f)
 

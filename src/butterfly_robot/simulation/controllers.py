@@ -40,6 +40,9 @@ class ZeroTorque:
     def torque_internal(self, t: float, xi: NDArray[np.float64]) -> float:
         return 0.0
 
+    def compiled_torque(self) -> Any:
+        return self.torque_internal
+
     def describe(self) -> dict[str, Any]:
         return {"name": self.name}
 
@@ -63,6 +66,14 @@ class FeedForward:
     def __call__(self, t: float, x: NDArray[np.float64]) -> float:
         xi = self.reduced.dynamics.to_internal(np.asarray(x, dtype=float))
         return self.torque_internal(t, xi)
+
+    def compiled_torque(self) -> Any:
+        """``torque_internal`` backed by compiled C (see :mod:`butterfly_robot.compiled`)."""
+        from butterfly_robot.compiled import compile_function
+
+        fn = compile_function(self.reduced.f_feedforward)
+        p = self.reduced.parameter_values
+        return lambda t, xi: float(fn.first(xi, p)[0])
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "vhc": self.reduced.vhc.to_config()}

@@ -28,7 +28,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot._version import __version__
-from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
 from butterfly_robot.simulation.controllers import Controller
@@ -66,6 +65,9 @@ class SimulationOptions:
         End the run when ``|u|`` reaches it (N m); ``None``: no limit.
     progress : callable or None
         Called as ``progress(t, duration)`` at most every 0.5 s of wall time.
+    compiled : bool
+        Evaluate the model, the events and the package's controllers as compiled C
+        (needs a C compiler; the first use compiles, later ones load from the cache).
     """
 
     duration: float = 5.0
@@ -77,6 +79,7 @@ class SimulationOptions:
     mu: float | None = None
     torque_limit: float | None = None
     progress: Callable[[float, float], None] | None = None
+    compiled: bool = False
 
     def __post_init__(self) -> None:
         for key in ("duration", "rtol", "atol", "sample_dt"):
@@ -107,24 +110,45 @@ def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) ->
 
 
 class _Model:
-    """Compiled-once CasADi functions the integration loop needs."""
+    """The functions the integration loop evaluates, in CasADi's virtual machine or
+    compiled to C (``compiled=True``; see :mod:`butterfly_robot.compiled`)."""
 
-    def __init__(self, robot: Robot, reduced: ReducedDynamics | None) -> None:
+    def __init__(self, robot: Robot, reduced: ReducedDynamics | None, compiled: bool) -> None:
         d = robot.dynamics
-        s = d.sym
         self.dynamics = d
+        # Built once per model: the compiled versions are memoized per function object.
         self.f_rhs = d.f_xi_dot
-        self.f_forces = sx_function(
-            "forces", [s.xi, s.u], [s.normal_force, s.friction_force, s.energy, s.geo.g]
-        )
+        self.f_forces = d.f_forces
         self.reduced = reduced
+        p = reduced.parameter_values if reduced is not None else np.zeros(0)
         if reduced is not None:
-            self.f_alpha = sx_function(
-                "alpha_phi", [s.geo.phi, reduced.p], [reduced.f_abg(s.geo.phi, reduced.p)[0]]
-            )
+            self.f_alpha = reduced.f_alpha
+        if compiled:
+            from butterfly_robot.compiled import compile_function
+
+            c_rhs = compile_function(self.f_rhs)
+            c_forces = compile_function(self.f_forces)
+            self.rhs = lambda xi, u: c_rhs.first(xi, u).copy()
+            self.forces = lambda xi, u: tuple(float(v[0]) for v in c_forces(xi, u)[:2])
+            if reduced is not None:
+                c_alpha = compile_function(self.f_alpha)
+                c_err = compile_function(reduced.f_vhc_error)
+                self.alpha = lambda phi: float(c_alpha.first(phi, p)[0])
+                self.vhc_error = lambda xi: float(c_err.first(xi, p)[0])
+        else:
+            self.rhs = lambda xi, u: np.asarray(self.f_rhs(xi, u)).ravel()
+            self.forces = lambda xi, u: tuple(float(v) for v in self.f_forces(xi, u)[:2])
+            if reduced is not None:
+                self.alpha = lambda phi: float(self.f_alpha(phi, p))
+                self.vhc_error = lambda xi: float(reduced.f_vhc_error(xi, p))
 
 
-def _torque_fn(controller: Controller, model: _Model) -> Callable[[float, FloatArray], float]:
+def _torque_fn(
+    controller: Controller, model: _Model, compiled: bool = False
+) -> Callable[[float, FloatArray], float]:
+    if compiled and callable(getattr(controller, "compiled_torque", None)):
+        fast: Callable[[float, FloatArray], float] = controller.compiled_torque()  # type: ignore[attr-defined]
+        return fast
     internal = getattr(controller, "torque_internal", None)
     if callable(internal):
         return lambda t, xi: float(internal(t, xi))
@@ -175,17 +199,16 @@ def simulate(
         )
     if not callable(controller):
         raise ValueError(f"`controller` must be callable as controller(t, x), got {controller!r}")
-    model = _Model(robot, reduced)
-    torque = _torque_fn(controller, model)
+    model = _Model(robot, reduced, opts.compiled)
+    torque = _torque_fn(controller, model, opts.compiled)
     xi0 = model.dynamics.to_internal(x0)
-    p = reduced.parameter_values if reduced is not None else np.zeros(0)
     counter = [0]
     last_report = [time.perf_counter()]
 
     def rhs(t: float, xi: FloatArray) -> FloatArray:
         counter[0] += 1
         u = torque(t, xi)
-        out = np.asarray(model.f_rhs(xi, u)).ravel()
+        out = model.rhs(xi, u)
         if not (math.isfinite(u) and np.all(np.isfinite(out))):
             raise _NonFinite(t)
         if opts.progress is not None:
@@ -196,8 +219,8 @@ def simulate(
         return out
 
     def forces(t: float, xi: FloatArray) -> tuple[float, float]:
-        fn, fs, _, _ = model.f_forces(xi, torque(t, xi))
-        return float(fn), float(fs)
+        fn, fs = model.forces(xi, torque(t, xi))
+        return fn, fs
 
     events: list[Callable[[float, FloatArray], float]] = []
     kinds: list[str] = []
@@ -222,10 +245,10 @@ def simulate(
         lim = opts.torque_limit
         add("torque_limit", lambda t, xi: lim - abs(torque(t, xi)), True)
     if reduced is not None:
-        add("singular", lambda t, xi: float(model.f_alpha(xi[1], p)), True)
+        add("singular", lambda t, xi: model.alpha(xi[1]), True)
         add(
             "vhc_error_0p1_rad",
-            lambda t, xi: VHC_ERROR_FLAG**2 - float(reduced.f_vhc_error(xi, p)) ** 2,
+            lambda t, xi: VHC_ERROR_FLAG**2 - model.vhc_error(xi) ** 2,
             False,
         )
 
@@ -327,7 +350,11 @@ def _assemble(
             iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
         except Exception:  # a singular VHC has no integral of motion
             iom = None
-        iom_err = iom(states[:, 1], states[:, 3]) if iom is not None else np.full(len(t), np.nan)
+        iom_err = (
+            iom(states[:, 1], states[:, 3], xi[:, 1])
+            if iom is not None
+            else np.full(len(t), np.nan)
+        )
     else:
         vhc_err = np.full(len(t), np.nan)
         iom_err = np.full(len(t), np.nan)

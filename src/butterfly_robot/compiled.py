@@ -1,0 +1,149 @@
+"""Compiled model functions: CasADi C code generation, the system C compiler, ctypes.
+
+:func:`compile_function` turns a CasADi function with dense numeric inputs and
+outputs into a Python callable backed by generated C. The call goes straight
+through ``ctypes`` into preallocated buffers: about 1 µs, against about 20 µs in
+CasADi's virtual machine. The numbers are the same to the last bit (tested).
+
+Compiled libraries are cached on disk in ``$BUTTERFLY_ROBOT_CACHE``, else
+``$XDG_CACHE_HOME/butterfly-robot``, else ``~/.cache/butterfly-robot``. They are
+keyed by the package version and a hash of the generated source, which contains
+every model parameter as a constant. A second process loads the library without
+compiling. Libraries are written under a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from butterfly_robot._version import __version__
+
+__all__ = ["CompiledFunction", "cache_dir", "compile_function", "compiler"]
+
+FloatArray = NDArray[np.float64]
+
+#: Compiler flags: optimized, position independent, strict IEEE arithmetic (no -ffast-math).
+CFLAGS = ("-O2", "-shared", "-fPIC")
+
+
+def cache_dir() -> Path:
+    """Folder of the compiled libraries (created on demand)."""
+    env = os.environ.get("BUTTERFLY_ROBOT_CACHE")
+    if env:
+        base = Path(env)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = (Path(xdg) if xdg else Path.home() / ".cache") / "butterfly-robot"
+    path = base / __version__
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compiler() -> str | None:
+    """The system C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def _build(fn: ca.Function) -> Path:
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        cg.add(fn)
+        src_path = Path(cg.generate(tmp + os.sep))
+        source = src_path.read_bytes()
+        digest = hashlib.sha256(source + " ".join(CFLAGS).encode()).hexdigest()[:20]
+        target = cache_dir() / f"{fn.name()}_{digest}.so"
+        if target.exists():
+            return target
+        cc = compiler()
+        if cc is None:
+            raise RuntimeError(
+                "no C compiler found (set $CC or install gcc); the compiled model needs one"
+            )
+        part = target.with_name(f".{target.name}.{os.getpid()}.part")
+        proc = subprocess.run(
+            [cc, *CFLAGS, "-o", str(part), str(src_path), "-lm"], capture_output=True, text=True
+        )
+        if proc.returncode != 0:
+            part.unlink(missing_ok=True)
+            raise RuntimeError(f"compiling {fn.name()} failed:\n{proc.stderr[-2000:]}")
+        os.replace(part, target)
+        return target
+
+
+class CompiledFunction:
+    """A compiled CasADi function; call it like the original with numeric arguments.
+
+    Every input and output must be dense. Outputs come back as new 1-D arrays
+    (column-major, like ``numpy.asarray(casadi_output).ravel(order='F')``).
+    """
+
+    def __init__(self, fn: ca.Function) -> None:
+        for i in range(fn.n_in()):
+            if not fn.sparsity_in(i).is_dense():
+                raise ValueError(f"input {i} of {fn.name()!r} must be dense")
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise ValueError(f"output {i} of {fn.name()!r} must be dense")
+        self.name = fn.name()
+        self.path = _build(fn)
+        self._lib = ctypes.CDLL(str(self.path))
+        entry = getattr(self._lib, self.name)
+        entry.restype = ctypes.c_int
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(self._lib, f"{self.name}_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(1, s.value) for s in sizes)
+        self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * n_arg)(*[a.ctypes.data_as(dp) for a in self._in])
+        self._res = (dp * n_res)(*[a.ctypes.data_as(dp) for a in self._out])
+        self._iw = (ctypes.c_longlong * n_iw)()
+        self._w = (ctypes.c_double * n_w)()
+        self._entry = entry
+
+    def __call__(self, *args: ArrayLike) -> list[FloatArray]:
+        if len(args) != len(self._in):
+            raise ValueError(f"{self.name} takes {len(self._in)} arguments, got {len(args)}")
+        for buf, a in zip(self._in, args, strict=True):
+            # Vectors and scalars copy straight in; matrices go in column-major order.
+            np.copyto(
+                buf, a if np.ndim(a) <= 1 else np.ravel(np.asarray(a, dtype=float), order="F")
+            )
+        if self._entry(self._arg, self._res, self._iw, self._w, 0) != 0:
+            raise RuntimeError(f"{self.name} failed")
+        return [o.copy() for o in self._out]
+
+    def first(self, *args: ArrayLike) -> FloatArray:
+        """The first output only (a view that the next call overwrites: copy to keep)."""
+        for buf, a in zip(self._in, args, strict=True):
+            np.copyto(buf, a)
+        self._entry(self._arg, self._res, self._iw, self._w, 0)
+        return self._out[0]
+
+
+# One compiled object per CasADi function and process: generating the C source to
+# find the cache entry costs about 0.1 s, the call about 1 µs.
+_MEMO: dict[int, tuple[ca.Function, CompiledFunction]] = {}
+
+
+def compile_function(fn: ca.Function) -> CompiledFunction:
+    """Compile ``fn`` (or load it from the disk cache) and return the callable."""
+    hit = _MEMO.get(id(fn))
+    if hit is not None and hit[0] is fn:
+        return hit[1]
+    compiled = CompiledFunction(fn)
+    _MEMO[id(fn)] = (fn, compiled)
+    return compiled

@@ -1,0 +1,76 @@
+"""Compiled model functions: same numbers as CasADi's virtual machine, cached on disk."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from butterfly_robot import RobotConfig, SineVHC
+from butterfly_robot.compiled import cache_dir, compile_function, compiler
+from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.planning import ReducedDynamics
+from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr("butterfly_robot.compiled._MEMO", {})
+
+
+def test_compiled_functions_equal_the_virtual_machine(robot):
+    rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))
+    rng = np.random.default_rng(2)
+    f_rhs = compile_function(robot.dynamics.f_xi_dot)
+    f_ff = compile_function(rd.f_feedforward)
+    f_out = compile_function(robot.dynamics.f_outputs)
+    for xi in rng.normal(size=(50, 4)):
+        u = float(rng.normal(scale=0.05))
+        np.testing.assert_allclose(
+            f_rhs(xi, u)[0],
+            np.asarray(robot.dynamics.f_xi_dot(xi, u)).ravel(),
+            rtol=1e-12,
+            atol=1e-14,
+        )
+        ref = float(rd.f_feedforward(xi, rd.parameter_values))
+        assert f_ff(xi, rd.parameter_values)[0][0] == pytest.approx(ref, rel=1e-12, abs=1e-16)
+        outs = f_out(xi, u)
+        for got, want in zip(outs, robot.dynamics.f_outputs(xi, u), strict=True):
+            np.testing.assert_allclose(
+                got, np.asarray(want).ravel(order="F"), rtol=1e-12, atol=1e-15
+            )
+
+
+def test_compiled_simulation_equals_interpreted(robot):
+    rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))
+    x0 = on_constraint(rd, 0.0, 4.3)
+    runs = [
+        simulate(
+            robot, FeedForward(rd), x0, SimulationOptions(duration=2.0, compiled=c), reduced=rd
+        )
+        for c in (False, True)
+    ]
+    np.testing.assert_allclose(runs[1].states, runs[0].states, rtol=1e-12, atol=1e-12)
+    assert runs[1].rhs_evaluations == runs[0].rhs_evaluations
+
+
+def test_compiled_stabilizing_controller(robot):
+    stab = stabilizer_from_config(RobotConfig())
+    x0 = on_constraint(stab.reduced, 0.0, 4.3)
+    x0[0] += 0.03
+    fast = stab.controller.compiled_torque()
+    xi = robot.dynamics.to_internal(x0)
+    assert fast(0.0, xi) == pytest.approx(stab.controller.torque_internal(0.0, xi), rel=1e-12)
+
+
+def test_second_process_loads_from_the_cache(robot, monkeypatch):
+    first = compile_function(robot.dynamics.f_xi_dot)
+    files = sorted(cache_dir().glob("*.so"))
+    assert files and first.path in files
+    # With no compiler at all, the cached library still loads.
+    monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
+    again = compile_function(robot.dynamics.f_xi_dot)
+    assert again.path == first.path
+    assert not list(cache_dir().glob(".*.part"))
