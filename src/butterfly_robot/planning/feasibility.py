@@ -174,9 +174,15 @@ def _roots(reduced: ReducedDynamics, key: str, scan: dict[str, FloatArray]) -> l
     return roots
 
 
-def find_equilibria(reduced: ReducedDynamics, varphi0: float = 0.0) -> tuple[Equilibrium, ...]:
-    """All zeros of gamma in one period starting near ``varphi0``, classified."""
-    scan = _scan(reduced, varphi0, SCAN_POINTS)
+def find_equilibria(
+    reduced: ReducedDynamics, varphi0: float = 0.0, scan: dict[str, FloatArray] | None = None
+) -> tuple[Equilibrium, ...]:
+    """All zeros of gamma in one period starting near ``varphi0``, classified.
+
+    ``scan`` is the coefficient scan of that period when the caller has it already.
+    """
+    if scan is None:
+        scan = _scan(reduced, varphi0, SCAN_POINTS)
     eqs = []
     for phi in _roots(reduced, "gamma", scan):
         c = reduced.coefficients_phi(np.array(phi))
@@ -234,7 +240,7 @@ def analyze(reduced: ReducedDynamics, varphi0: float, varphi_dot0: float) -> Fea
     scan = _scan(reduced, varphi0, SCAN_POINTS)
     alpha = scan["alpha"]
     singular = tuple(float(reduced.dynamics.geometry.g(p)) for p in _roots(reduced, "alpha", scan))
-    eqs = find_equilibria(reduced, varphi0)
+    eqs = find_equilibria(reduced, varphi0, scan)
     notes: list[str] = []
     if singular:
         notes.append("alpha vanishes: beta/alpha and gamma/alpha are unbounded there")

@@ -129,7 +129,7 @@ class ReducedDynamics:
         )
         self.parameter_values = np.zeros(self.p.shape[0])
         self._ff_rhs: ca.Function | None = None
-        self.iom_cache: dict[tuple[float, ...], IntegralOfMotion] = {}
+        self.quadrature_cache: dict[float, _PeriodQuadrature] = {}
 
     def feedforward_rhs(self) -> ca.Function:
         """``xi_dot(xi, p)`` of the full model under the feed-forward torque, as one function."""
@@ -151,7 +151,7 @@ class ReducedDynamics:
                 f"got {vals.shape[0]}"
             )
         other.parameter_values = vals
-        other.iom_cache = {}
+        other.quadrature_cache = {}
         return other
 
     # -- evaluation ------------------------------------------------------------------
@@ -189,14 +189,22 @@ class ReducedDynamics:
     def integral_of_motion(self, varphi0: float, varphi_dot0: float) -> IntegralOfMotion:
         """The integral of motion I0(., .; varphi0, varphi_dot0) of thesis eq. 4.30.
 
-        Kept per reference state (its quadrature costs tens of milliseconds); the cache
-        is ``self.iom_cache``, keyed by ``(varphi0, varphi_dot0)`` and the parameter values.
+        Cheap to build: the quadrature behind it depends on ``varphi0`` only and is
+        shared (:meth:`period_quadrature`).
         """
-        key = (float(varphi0), float(varphi_dot0), *self.parameter_values.tolist())
-        hit = self.iom_cache.get(key)
+        return IntegralOfMotion(self, varphi0, varphi_dot0)
+
+    def period_quadrature(self, varphi0: float) -> _PeriodQuadrature:
+        """``psi`` and ``F`` over one period from ``varphi0`` (independent of the speed).
+
+        Integrated once per ``varphi0`` (it costs tens of milliseconds) and kept in
+        ``self.quadrature_cache``; the parameter values are fixed per instance.
+        """
+        key = float(varphi0)
+        hit = self.quadrature_cache.get(key)
         if hit is None:
-            hit = IntegralOfMotion(self, varphi0, varphi_dot0)
-            self.iom_cache[key] = hit
+            hit = _integrate_period(self, key)
+            self.quadrature_cache[key] = hit
         return hit
 
 
@@ -207,6 +215,32 @@ class _PeriodQuadrature:
     sol: Any
     psi_period: float
     f_period: float
+
+
+def _integrate_period(reduced: ReducedDynamics, varphi0: float) -> _PeriodQuadrature:
+    geo = reduced.dynamics.geometry
+    phi0 = float(geo.phi_from_varphi(varphi0))
+    phi_end = float(geo.phi_from_varphi(varphi0 + reduced.period))
+    p = reduced.parameter_values
+
+    def rhs(phi: float, y: FloatArray) -> FloatArray:
+        return np.asarray(reduced.f_quad(phi, y[0], p)).ravel()
+
+    sol = solve_ivp(
+        rhs,
+        (phi0, phi_end),
+        np.zeros(2),
+        method="DOP853",
+        rtol=QUAD_RTOL,
+        atol=QUAD_ATOL,
+        dense_output=True,
+    )
+    if not sol.success or not np.all(np.isfinite(sol.y)):
+        raise ConvergenceError(
+            f"integral of motion quadrature failed ({sol.message}); alpha may vanish "
+            "on the period (see the feasibility report)"
+        )
+    return _PeriodQuadrature(phi0, phi_end, sol, float(sol.y[0, -1]), float(sol.y[1, -1]))
 
 
 class IntegralOfMotion:
@@ -229,29 +263,7 @@ class IntegralOfMotion:
         self.reduced = reduced
         self.varphi0 = float(varphi0)
         self.varphi_dot0 = float(varphi_dot0)
-        geo = reduced.dynamics.geometry
-        phi0 = float(geo.phi_from_varphi(self.varphi0))
-        phi_end = float(geo.phi_from_varphi(self.varphi0 + reduced.period))
-        p = reduced.parameter_values
-
-        def rhs(phi: float, y: FloatArray) -> FloatArray:
-            return np.asarray(reduced.f_quad(phi, y[0], p)).ravel()
-
-        sol = solve_ivp(
-            rhs,
-            (phi0, phi_end),
-            np.zeros(2),
-            method="DOP853",
-            rtol=QUAD_RTOL,
-            atol=QUAD_ATOL,
-            dense_output=True,
-        )
-        if not sol.success or not np.all(np.isfinite(sol.y)):
-            raise ConvergenceError(
-                f"integral of motion quadrature failed ({sol.message}); alpha may vanish "
-                "on the period (see the feasibility report)"
-            )
-        self._q = _PeriodQuadrature(phi0, phi_end, sol, float(sol.y[0, -1]), float(sol.y[1, -1]))
+        self._q = reduced.period_quadrature(self.varphi0)
 
     @property
     def psi_period(self) -> float:
