@@ -224,3 +224,17 @@ def test_simulate_cli_json_and_out(tmp_path, capsys):
     assert main(["simulate", "--duration", "0.1", "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
     assert main(["simulate", "--duration", "0.1", "--out", str(out), "--force", "--json"]) == 0
+
+
+def test_json_files_are_strict_json(tmp_path):
+    """NaN has no JSON spelling: it is written as null, and the writer refuses to emit NaN."""
+    import json as _json
+
+    from butterfly_robot.io import atomic_write_json
+
+    atomic_write_json(
+        tmp_path / "x.json", {"a": float("nan"), "b": np.float64(2.5), "c": np.arange(2)}
+    )
+    text = (tmp_path / "x.json").read_text()
+    assert "NaN" not in text
+    assert _json.loads(text) == {"a": None, "b": 2.5, "c": [0, 1]}

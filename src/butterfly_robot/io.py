@@ -5,17 +5,21 @@ half-written file under the final name."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 __all__ = [
     "atomic_write",
     "atomic_write_json",
     "atomic_write_text",
     "check_output_dir",
+    "to_jsonable",
     "write_folder",
 ]
 
@@ -46,9 +50,28 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write(path, write)
 
 
+def to_jsonable(obj: Any) -> Any:
+    """``obj`` with NumPy scalars and arrays as Python values and NaN/inf as ``None``.
+
+    Strict JSON has no NaN; every JSON file and ``--json`` output goes through here.
+    """
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON to ``path`` atomically."""
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    """Write ``data`` (see :func:`to_jsonable`) as indented JSON to ``path`` atomically."""
+    text = json.dumps(to_jsonable(data), indent=2, sort_keys=False, allow_nan=False)
+    atomic_write_text(path, text + "\n")
 
 
 def check_output_dir(path: Path, *, force: bool) -> None:

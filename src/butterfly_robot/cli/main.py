@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -19,18 +18,10 @@ from butterfly_robot.errors import ButterflyError
 __all__ = ["main"]
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    return obj
-
-
 def _print_json(data: dict[str, Any]) -> None:
-    print(json.dumps(_jsonable(data), indent=2))
+    from butterfly_robot.io import to_jsonable
+
+    print(json.dumps(to_jsonable(data), indent=2, allow_nan=False))
 
 
 def _print_table(title: str, data: dict[str, Any]) -> None:

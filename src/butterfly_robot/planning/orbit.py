@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -144,7 +143,7 @@ class NominalOrbit:
             "metadata": metadata or {},
             "columns": {k: v.tolist() for k, v in self.columns().items()},
         }
-        atomic_write_json(Path(path), json.loads(json.dumps(data, allow_nan=True)))
+        atomic_write_json(Path(path), data)
 
 
 def _reduced_solution(

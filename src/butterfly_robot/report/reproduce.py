@@ -11,8 +11,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,7 +22,7 @@ import numpy as np
 
 from butterfly_robot._version import __version__
 from butterfly_robot.config import RobotConfig
-from butterfly_robot.io import atomic_write_json, atomic_write_text, write_folder
+from butterfly_robot.io import atomic_write_json, atomic_write_text, to_jsonable, write_folder
 from butterfly_robot.report.animation import animation_data, player_html
 from butterfly_robot.report.figures import FIGURES
 from butterfly_robot.report.study import Study, run_study
@@ -39,18 +37,6 @@ class ReproduceResult:
     out: Path
     summary: dict[str, Any]
     wall_time: float
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    return obj
 
 
 def _run_summary(r: Any) -> dict[str, Any] | None:
@@ -94,7 +80,7 @@ def summary_of(study: Study) -> dict[str, Any]:
         "timings_s": study.timings,
     }
     out["thesis_vs_package"] = _thesis_table(study, out)
-    return _clean(out)
+    return to_jsonable(out)
 
 
 def _thesis_table(study: Study, s: dict[str, Any]) -> list[dict[str, Any]]:
@@ -306,4 +292,4 @@ def reproduce(
 
     write_folder(out, write, force=force)
     wall = time.perf_counter() - start
-    return ReproduceResult(out, json.loads(json.dumps(summary)), wall)
+    return ReproduceResult(out, summary, wall)

@@ -211,7 +211,7 @@ class SimulationResult:
             "files": {"csv": paths["csv"].name, "npz": paths["npz"].name},
             "columns": list(series),
         }
-        atomic_write_json(paths["json"], json.loads(json.dumps(meta, default=_json_default)))
+        atomic_write_json(paths["json"], meta)
         return paths
 
     @classmethod
@@ -247,11 +247,3 @@ class SimulationResult:
             wall_time=float(summ["wall_time_s"]),
             metadata=meta["metadata"],
         )
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
