@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot._version import __version__
+from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
 from butterfly_robot.simulation.controllers import Controller
@@ -348,7 +349,7 @@ def _assemble(
         vhc_err = np.asarray(reduced.f_vhc_error(xi.T, p)).ravel()
         try:
             iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
-        except Exception:  # a singular VHC has no integral of motion
+        except ConvergenceError:  # alpha vanishes: a singular VHC has no integral of motion
             iom = None
         iom_err = (
             iom(states[:, 1], states[:, 3], xi[:, 1])
