@@ -18,6 +18,7 @@ pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def private_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr("butterfly_robot.compiled._MEMO", {})
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
 
 
 def test_compiled_functions_equal_the_virtual_machine(robot):
@@ -43,13 +44,26 @@ def test_compiled_functions_equal_the_virtual_machine(robot):
             )
 
 
-def test_compiled_simulation_equals_interpreted(robot):
+class _WithoutTorqueFunction:
+    """The feed-forward controller without ``torque_function``: SciPy integrates."""
+
+    name = "feedforward"
+
+    def __init__(self, rd):
+        self._ff = FeedForward(rd)
+        self.torque_internal = self._ff.torque_internal
+        self.compiled_torque = self._ff.compiled_torque
+
+    def __call__(self, t, x):
+        return self._ff(t, x)
+
+
+def test_compiled_model_under_scipy_equals_interpreted(robot):
     rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))
     x0 = on_constraint(rd, 0.0, 4.3)
+    ctrl = _WithoutTorqueFunction(rd)
     runs = [
-        simulate(
-            robot, FeedForward(rd), x0, SimulationOptions(duration=2.0, compiled=c), reduced=rd
-        )
+        simulate(robot, ctrl, x0, SimulationOptions(duration=2.0, compiled=c), reduced=rd)
         for c in (False, True)
     ]
     np.testing.assert_allclose(runs[1].states, runs[0].states, rtol=1e-12, atol=1e-12)

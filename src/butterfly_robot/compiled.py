@@ -28,7 +28,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._version import __version__
 
-__all__ = ["CompiledFunction", "cache_dir", "compile_function", "compiler"]
+__all__ = [
+    "CompiledFunction",
+    "build_library",
+    "cache_dir",
+    "compile_function",
+    "compiler",
+    "generate_c",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -57,30 +64,51 @@ def compiler() -> str | None:
     return None
 
 
-def _build(fn: ca.Function) -> Path:
+def build_library(name: str, sources: dict[str, bytes]) -> Path:
+    """Compile C ``sources`` (file name -> text) into one shared library, or find it cached.
+
+    The cache key is the hash of every source, the flags and the package version (the
+    folder). ``.c`` files are compiled; other files (headers) are only written beside them.
+    """
+    digest_src = hashlib.sha256(" ".join(CFLAGS).encode())
+    for fname in sorted(sources):
+        digest_src.update(fname.encode() + b"\0" + sources[fname] + b"\0")
+    target = cache_dir() / f"{name}_{digest_src.hexdigest()[:20]}.so"
+    if target.exists():
+        return target
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError(
+            "no C compiler found (set $CC or install gcc); the compiled model needs one"
+        )
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
-        cg.add(fn)
-        src_path = Path(cg.generate(tmp + os.sep))
-        source = src_path.read_bytes()
-        digest = hashlib.sha256(source + " ".join(CFLAGS).encode()).hexdigest()[:20]
-        target = cache_dir() / f"{fn.name()}_{digest}.so"
-        if target.exists():
-            return target
-        cc = compiler()
-        if cc is None:
-            raise RuntimeError(
-                "no C compiler found (set $CC or install gcc); the compiled model needs one"
-            )
+        for fname, text in sources.items():
+            Path(tmp, fname).write_bytes(text)
+        c_files = [str(Path(tmp, f)) for f in sorted(sources) if f.endswith(".c")]
         part = target.with_name(f".{target.name}.{os.getpid()}.part")
         proc = subprocess.run(
-            [cc, *CFLAGS, "-o", str(part), str(src_path), "-lm"], capture_output=True, text=True
+            [cc, *CFLAGS, "-I", tmp, "-o", str(part), *c_files, "-lm"],
+            capture_output=True,
+            text=True,
         )
         if proc.returncode != 0:
             part.unlink(missing_ok=True)
-            raise RuntimeError(f"compiling {fn.name()} failed:\n{proc.stderr[-2000:]}")
+            raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
         os.replace(part, target)
-        return target
+    return target
+
+
+def generate_c(name: str, functions: list[ca.Function]) -> bytes:
+    """CasADi's C code for ``functions``, in one file named ``name``.c."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for fn in functions:
+            cg.add(fn)
+        return Path(cg.generate(tmp + os.sep)).read_bytes()
+
+
+def _build(fn: ca.Function) -> Path:
+    return build_library(fn.name(), {f"{fn.name()}.c": generate_c(fn.name(), [fn])})
 
 
 class CompiledFunction:

@@ -161,8 +161,11 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         duration=args.duration,
         theta_error=args.theta_error,
         speed_error=args.speed_error,
-        mismatch=args.mismatch,
+        mismatch=args.mismatch
+        if args.mismatch is not None
+        else (0.0 if args.loop == "continuous" else RobustnessSpec.mismatch),
         mu=args.mu,
+        loop=args.loop,
     )
     progress = _Progress("runs") if (not args.json or args.progress) else None
     res = run_robustness(cfg, spec, progress=progress)
@@ -245,8 +248,19 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     p.add_argument("--duration", type=float, default=20.0, metavar="S")
     p.add_argument("--theta-error", type=float, default=0.02, metavar="RAD")
     p.add_argument("--speed-error", type=float, default=0.02, metavar="REL")
-    p.add_argument("--mismatch", type=float, default=0.05, metavar="REL")
+    p.add_argument(
+        "--mismatch",
+        type=float,
+        metavar="REL",
+        help="plant mismatch bound (default 0.05; 0 with --loop continuous)",
+    )
     p.add_argument("--mu", type=float, default=0.6)
+    p.add_argument(
+        "--loop",
+        choices=("realistic", "sampled", "continuous"),
+        default="realistic",
+        help="realistic loop, sampled ideal loop, or the fast continuous native loop",
+    )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
     p.set_defaults(func=_cmd_robustness)
 

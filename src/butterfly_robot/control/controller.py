@@ -164,6 +164,7 @@ class TransverseController:
         v = -ca.dot(kvec, x_perp)
         u, _ = TransverseLinearization._pfl(rd, xi, v)
         self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
+        self._f_torque = sx_function("u_stab_torque", [xi, rd.p], [u])
 
     def torque_internal(self, t: float, xi: FloatArray) -> float:
         return float(self.f_u(xi, self.reduced.parameter_values)[0])
@@ -175,6 +176,10 @@ class TransverseController:
         fn = compile_function(self.f_u)
         p = self.reduced.parameter_values
         return lambda t, xi: float(fn.first(xi, p)[0])
+
+    def torque_function(self) -> tuple[ca.Function, FloatArray]:
+        """``(f, p)`` with ``u = f(xi, p)`` (for the native simulator)."""
+        return self._f_torque, self.reduced.parameter_values
 
     def transverse_internal(self, xi: ArrayLike) -> FloatArray:
         """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``."""

@@ -5,13 +5,17 @@ A controller is any callable ``(t, x) -> u`` with ``t`` in s, ``x`` the public s
 the motor torque in N m (counter-clockwise positive). Controllers of this package
 also provide ``torque_internal(t, xi)`` on the internal state
 ``xi = (theta, phi, theta_dot, varphi_dot)``, which spares the inversion of
-``varphi = g(phi)`` at every step; the simulator uses it when present.
+``varphi = g(phi)`` at every step; the simulator uses it when present. With
+``torque_function()``, which returns the torque as a CasADi function ``u = f(xi, p)``
+and its parameters ``p``, the native simulator (``SimulationOptions(compiled=True)``)
+runs the whole loop in compiled C.
 """
 
 from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
+import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
@@ -42,6 +46,12 @@ class ZeroTorque:
 
     def compiled_torque(self) -> Any:
         return self.torque_internal
+
+    def torque_function(self) -> tuple[ca.Function, NDArray[np.float64]]:
+        """``(f, p)`` with ``u = f(xi, p)``: the torque as a CasADi function (for the
+        native simulator)."""
+        xi, p = ca.SX.sym("xi", 4), ca.SX.sym("p", 1)
+        return ca.Function("u_zero", [xi, p], [ca.SX.zeros(1, 1)]), np.zeros(1)
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name}
@@ -74,6 +84,10 @@ class FeedForward:
         fn = compile_function(self.reduced.f_feedforward)
         p = self.reduced.parameter_values
         return lambda t, xi: float(fn.first(xi, p)[0])
+
+    def torque_function(self) -> tuple[ca.Function, NDArray[np.float64]]:
+        """``(f, p)`` with ``u = f(xi, p)`` (for the native simulator)."""
+        return self.reduced.f_feedforward, self.reduced.parameter_values
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "vhc": self.reduced.vhc.to_config()}

@@ -3,9 +3,19 @@
 Each run draws, with its own seed derived from the study's seed: an initial error
 ``theta - Theta(varphi0)`` uniform in ``+-theta_error`` (rad), a relative error of
 ``varphi_dot0`` uniform in ``+-speed_error``, and a relative plant mismatch of ball mass,
-frame inertia and ball radius, each uniform in ``+-mismatch``. The realistic loop of
-:mod:`butterfly_robot.simulation.closed_loop` runs for ``duration``; a run succeeds if it
-completes without losing contact or slipping and the ball rolls one way throughout.
+frame inertia and ball radius, each uniform in ``+-mismatch``. Each run lasts ``duration``
+in one of three loops (``loop``):
+
+* ``"realistic"``: the realistic loop of :mod:`butterfly_robot.simulation.closed_loop`
+  (camera, observer, encoder, friction, torque limit, 1 kHz control);
+* ``"sampled"``: the same sampled loop with only the mismatch (and the ``[loop]`` table);
+* ``"continuous"``: the ideal continuous-time loop in the native simulator
+  (``simulate(..., compiled=True)``), on the nominal plant (``mismatch`` must be 0:
+  every plant would be a separately compiled model). This is the fast one (batch
+  studies of initial errors: about 100 runs of 20 s per second and core).
+
+A run succeeds if it completes without losing contact or slipping and the ball rolls
+one way throughout.
 
 Runs go through a :class:`concurrent.futures.Executor` (default: a process pool on the
 local cores). Pass any other, e.g. Dask's ``Client(...).get_executor()``, to run on a cluster;
@@ -26,9 +36,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RobustnessResult", "RobustnessRun", "RobustnessSpec", "run_robustness"]
+__all__ = ["LOOPS", "RobustnessResult", "RobustnessRun", "RobustnessSpec", "run_robustness"]
 
 FloatArray = NDArray[np.float64]
+
+#: The loops a study can run (see the module doc).
+LOOPS = ("realistic", "sampled", "continuous")
 
 
 @dataclass(frozen=True)
@@ -42,9 +55,16 @@ class RobustnessSpec:
     speed_error: float = 0.02
     mismatch: float = 0.05
     mu: float | None = 0.6
-    realistic: bool = True
+    loop: str = "realistic"
 
     def __post_init__(self) -> None:
+        if self.loop not in LOOPS:
+            raise ValueError(f"`loop` must be one of {LOOPS}, got {self.loop!r}")
+        if self.loop == "continuous" and self.mismatch != 0:
+            raise ValueError(
+                "`mismatch` must be 0 with loop='continuous' (the native simulator compiles "
+                "one plant); use loop='sampled' or 'realistic' to study model mismatch"
+            )
         if not isinstance(self.runs, int) or self.runs < 1:
             raise ValueError(f"`runs` must be an integer >= 1, got {self.runs!r}")
         for key in ("duration",):
@@ -135,7 +155,7 @@ def _one_run(
 ) -> RobustnessRun:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
-    from butterfly_robot.simulation.simulator import on_constraint
+    from butterfly_robot.simulation.simulator import SimulationOptions, on_constraint, simulate
 
     spec = RobustnessSpec(**spec_dict)
     stab = _stabilizer(config_json)
@@ -143,15 +163,31 @@ def _one_run(
     d_theta, d_speed, m1, m2, m3 = draws
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + d_speed))
     x0[0] += d_theta
-    opts = loop_options(
-        cfg.loop,
-        realistic=spec.realistic,
-        duration=spec.duration,
-        mu=spec.mu,
-        seed=spec.seed * 100_003 + index,
-        mismatch=Mismatch(m1, m2, m3),
-    )
-    res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
+    if spec.loop == "continuous":
+        res = simulate(
+            stab.robot,
+            stab.controller,
+            x0,
+            SimulationOptions(duration=spec.duration, mu=spec.mu, compiled=True),
+            reduced=stab.reduced,
+        )
+        direction = 1.0 if x0[3] >= 0 else -1.0
+        rolled = bool(np.all(res.states[:, 3] * direction > 0))
+        xi_end = stab.robot.dynamics.to_internal(res.states[-1])
+        x_perp_end = stab.controller.transverse_internal(xi_end)
+    else:
+        opts = loop_options(
+            cfg.loop,
+            realistic=spec.loop == "realistic",
+            duration=spec.duration,
+            mu=spec.mu,
+            seed=spec.seed * 100_003 + index,
+            mismatch=Mismatch(m1, m2, m3),
+        )
+        res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
+        rolled = bool(res.metadata["rolled_one_way"])
+        x_perp_end = res.metadata["transverse_error_final"]
+    y, y_dot, big_i = (float(v) for v in x_perp_end)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu_req = float(np.max(np.abs(res.friction_force) / res.normal_force))
     return RobustnessRun(
@@ -160,9 +196,9 @@ def _one_run(
         speed_error=d_speed,
         mismatch=(m1, m2, m3),
         status=res.status,
-        rolled_one_way=bool(res.metadata["rolled_one_way"]),
+        rolled_one_way=rolled,
         t_end=res.t_end,
-        transverse_error_final=tuple(res.metadata["transverse_error_final"]),
+        transverse_error_final=(y, y_dot, big_i),
         mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
     )
 

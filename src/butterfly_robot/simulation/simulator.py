@@ -67,8 +67,12 @@ class SimulationOptions:
     progress : callable or None
         Called as ``progress(t, duration)`` at most every 0.5 s of wall time.
     compiled : bool
-        Evaluate the model, the events and the package's controllers as compiled C
-        (needs a C compiler; the first use compiles, later ones load from the cache).
+        Run in compiled C (needs a C compiler; the first use compiles, later ones load
+        from the cache). With ``method="DOP853"`` and a controller that has
+        ``torque_function()`` (all of this package's), the whole run is one call into a
+        C port of SciPy's DOP853 with the same steps, dense output and event location
+        (the native simulator, :mod:`butterfly_robot.simulation._native`); otherwise
+        SciPy integrates with the model compiled.
     """
 
     duration: float = 5.0
@@ -200,6 +204,12 @@ def simulate(
         )
     if not callable(controller):
         raise ValueError(f"`controller` must be callable as controller(t, x), got {controller!r}")
+    if (
+        opts.compiled
+        and opts.method == "DOP853"
+        and callable(getattr(controller, "torque_function", None))
+    ):
+        return _simulate_native(robot, controller, x0, opts, reduced, launch)
     model = _Model(robot, reduced, opts.compiled)
     torque = _torque_fn(controller, model, opts.compiled)
     xi0 = model.dynamics.to_internal(x0)
@@ -258,14 +268,7 @@ def simulate(
     status, message = "completed", f"ran the full {opts.duration:g} s"
     found: list[Event] = []
     fn0, fs0 = forces(0.0, xi0)
-    initial_fail = None
-    if opts.check_contact and fn0 <= 0:
-        initial_fail = (
-            "contact_lost",
-            f"F_n = {fn0:.3g} N <= 0 at the start: the ball is not pressed on the frame",
-        )
-    elif opts.mu is not None and abs(fs0) > opts.mu * fn0:
-        initial_fail = ("slipped", f"|F_s| > mu F_n at the start (|F_s| = {abs(fs0):.3g} N)")
+    initial_fail = _initial_failure(fn0, fs0, opts)
     if initial_fail is not None:
         ts, ys = np.zeros(1), xi0[:, None]
         status, message = initial_fail
@@ -293,12 +296,7 @@ def simulate(
             if sol.status == 1:
                 term = next(e for e in found if e.kind != "vhc_error_0p1_rad")
                 status = term.kind
-                message = {
-                    "contact_lost": "the ball left the frame (F_n reached 0)",
-                    "slipped": f"the ball slipped (|F_s| reached mu F_n, mu = {opts.mu})",
-                    "torque_limit": f"|u| reached the torque limit {opts.torque_limit} N m",
-                    "singular": "alpha of the VHC reached 0: the reduced dynamics are singular",
-                }[term.kind] + f" at t = {term.t:.9g} s"
+                message = _terminal_message(term, opts)
                 yk = np.asarray(sol.y_events[kinds.index(term.kind)][0])
                 ts = np.append(ts, term.t)
                 ys = np.concatenate([ys, yk[:, None]], axis=1)
@@ -315,6 +313,121 @@ def simulate(
         message,
         tuple(found),
         counter[0],
+        wall,
+        controller,
+        opts,
+        reduced,
+        launch if launch is not None else (float(x0[1]), float(x0[3])),
+        robot,
+    )
+
+
+def _terminal_message(event: Event, opts: SimulationOptions) -> str:
+    return {
+        "contact_lost": "the ball left the frame (F_n reached 0)",
+        "slipped": f"the ball slipped (|F_s| reached mu F_n, mu = {opts.mu})",
+        "torque_limit": f"|u| reached the torque limit {opts.torque_limit} N m",
+        "singular": "alpha of the VHC reached 0: the reduced dynamics are singular",
+    }[event.kind] + f" at t = {event.t:.9g} s"
+
+
+def _initial_failure(fn0: float, fs0: float, opts: SimulationOptions) -> tuple[str, str] | None:
+    if opts.check_contact and fn0 <= 0:
+        return (
+            "contact_lost",
+            f"F_n = {fn0:.3g} N <= 0 at the start: the ball is not pressed on the frame",
+        )
+    if opts.mu is not None and abs(fs0) > opts.mu * fn0:
+        return ("slipped", f"|F_s| > mu F_n at the start (|F_s| = {abs(fs0):.3g} N)")
+    return None
+
+
+def _simulate_native(
+    robot: Robot,
+    controller: Controller,
+    x0: FloatArray,
+    opts: SimulationOptions,
+    reduced: ReducedDynamics | None,
+    launch: tuple[float, float] | None,
+) -> SimulationResult:
+    """:func:`simulate` as one call into compiled C (see :mod:`._native`)."""
+    from butterfly_robot.simulation._native import native_simulator
+
+    f_u, pc = controller.torque_function()  # type: ignore[attr-defined]
+    sim = native_simulator(robot.dynamics, f_u, int(np.size(pc)), reduced)
+    pr = reduced.parameter_values if reduced is not None else None
+    xi0 = robot.dynamics.to_internal(x0)
+    start = time.perf_counter()
+    series0 = sim.series(xi0, pc=pc, pr=pr)
+    fail = _initial_failure(
+        float(series0["normal_force"][0]), float(series0["friction_force"][0]), opts
+    )
+    found: list[Event] = []
+    nfev = 0
+    if fail is not None:
+        status, message = fail
+        ts, xis = np.zeros(1), xi0[None, :]
+        found.append(Event(status, 0.0, tuple(float(v) for v in x0)))
+    else:
+        events: dict[str, bool] = {}
+        if opts.check_contact:
+            events["contact_lost"] = True
+        if opts.mu is not None:
+            events["slipped"] = True
+        if opts.torque_limit is not None:
+            events["torque_limit"] = True
+        if reduced is not None:
+            events["singular"] = True
+            events["vhc_error_0p1_rad"] = False
+        last = [start]
+
+        def progress(t: float) -> bool:
+            now = time.perf_counter()
+            if opts.progress is not None and now - last[0] > PROGRESS_INTERVAL_S:
+                last[0] = now
+                opts.progress(t, opts.duration)
+            return False
+
+        t_eval = np.append(np.arange(0.0, opts.duration, opts.sample_dt), opts.duration)
+        out = sim.integrate(
+            xi0,
+            opts.duration,
+            t_eval,
+            pc=pc,
+            pr=pr,
+            rtol=opts.rtol,
+            atol=opts.atol,
+            events=events,
+            mu=opts.mu if opts.mu is not None else 0.0,
+            torque_limit=opts.torque_limit if opts.torque_limit is not None else math.inf,
+            vhc_error_flag=VHC_ERROR_FLAG,
+            progress=progress if opts.progress is not None else None,
+        )
+        nfev = out.nfev
+        ts, xis = out.t, out.xi
+        for kind, tk, yk in out.events:
+            found.append(Event(kind, tk, tuple(float(v) for v in robot.dynamics.to_public(yk))))
+        status, message = "completed", f"ran the full {opts.duration:g} s"
+        if out.status == 1:
+            term = next(e for e in found if e.kind != "vhc_error_0p1_rad")
+            status, message = term.kind, _terminal_message(term, opts)
+            ts = np.append(ts, out.t_end)
+            xis = np.concatenate([xis, out.xi_end[None, :]])
+        elif out.status != 0:
+            status = "failed"
+            message = f"integrator failed at t = {out.t_end:.6g} s: {out.message}"
+        if out.events_found > len(out.events):
+            message += f" ({out.events_found - len(out.events)} later events not stored)"
+    series = sim.series(xis, pc=pc, pr=pr)
+    wall = time.perf_counter() - start
+    return _result(
+        ts,
+        xis,
+        series,
+        status,
+        message,
+        tuple(found),
+        nfev,
         wall,
         controller,
         opts,
@@ -342,11 +455,42 @@ def _assemble(
 ) -> SimulationResult:
     u = np.array([torque(float(tk), xk) for tk, xk in zip(t, xi, strict=True)])
     fn, fs, energy, varphi = (np.asarray(o).ravel() for o in model.f_forces(xi.T, u.reshape(1, -1)))
+    vhc_err = (
+        np.asarray(reduced.f_vhc_error(xi.T, reduced.parameter_values)).ravel()
+        if reduced is not None
+        else np.full(len(t), np.nan)
+    )
+    series = {
+        "u": u,
+        "normal_force": fn,
+        "friction_force": fs,
+        "energy": energy,
+        "varphi": varphi,
+        "vhc_error": vhc_err,
+    }
+    return _result(
+        t, xi, series, status, message, events, nfev, wall, controller, opts, reduced, launch, robot
+    )
+
+
+def _result(
+    t: FloatArray,
+    xi: FloatArray,
+    series: dict[str, FloatArray],
+    status: str,
+    message: str,
+    events: tuple[Event, ...],
+    nfev: int,
+    wall: float,
+    controller: Controller,
+    opts: SimulationOptions,
+    reduced: ReducedDynamics | None,
+    launch: tuple[float, float],
+    robot: Robot,
+) -> SimulationResult:
     states = xi.copy()
-    states[:, 1] = varphi
+    states[:, 1] = series["varphi"]
     if reduced is not None:
-        p = reduced.parameter_values
-        vhc_err = np.asarray(reduced.f_vhc_error(xi.T, p)).ravel()
         try:
             iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
         except ConvergenceError:  # alpha vanishes: a singular VHC has no integral of motion
@@ -357,7 +501,6 @@ def _assemble(
             else np.full(len(t), np.nan)
         )
     else:
-        vhc_err = np.full(len(t), np.nan)
         iom_err = np.full(len(t), np.nan)
     describe = getattr(controller, "describe", None)
     meta = {
@@ -374,11 +517,11 @@ def _assemble(
         message=message,
         t=np.asarray(t, dtype=float),
         states=states,
-        u=u,
-        normal_force=fn,
-        friction_force=fs,
-        energy=energy,
-        vhc_error=vhc_err,
+        u=series["u"],
+        normal_force=series["normal_force"],
+        friction_force=series["friction_force"],
+        energy=series["energy"],
+        vhc_error=series["vhc_error"] if reduced is not None else np.full(len(t), np.nan),
         iom_error=iom_err,
         events=events,
         rhs_evaluations=nfev,
