@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 # Thesis Table 4.1.
 M_BALL = 3.0e-3
@@ -122,6 +123,36 @@ def rhs(t: float, xi: np.ndarray, u: float | None = None) -> np.ndarray:
     rhs_q = np.array([torque, 0.0]) - coriolis(phi, q_dot) @ q_dot - gravity(theta, phi)
     q_dd = np.linalg.solve(mass_matrix(phi), rhs_q)
     return np.array([th_dot, v_dot / _dphi(g, phi), q_dd[0], q_dd[1]])
+
+
+def phase_splines(grid: np.ndarray, gains: np.ndarray, ystar: np.ndarray) -> CubicSpline:
+    """Periodic cubic splines of ``(K1, K2, K3, Y*)`` over the phase (a smooth feedback:
+    linear interpolation puts a kink in the right-hand side at every table point)."""
+    return CubicSpline(grid, np.column_stack([gains, ystar]), bc_type="periodic")
+
+
+def stabilizing_torque(xi: np.ndarray, origin: float, period: float, spline: CubicSpline) -> float:
+    """Transverse feedback ``v = -K x_perp`` through the torque that gives ``y_dd = v``.
+
+    ``spline`` from :func:`phase_splines` on the package controller's phase tables;
+    phase = ``varphi - origin`` modulo ``period``.
+    """
+    theta, phi, th_dot, v_dot = xi
+    v = g(phi)
+    k1, k2, k3, ystar = spline((v - origin) % period)
+    k = np.array([k1, k2, k3])
+    t1 = 1 - 2 * C_VHC * math.cos(2 * v)
+    t2 = 4 * C_VHC * math.sin(2 * v)
+    y = theta - (v - C_VHC * math.sin(2 * v))
+    x_perp = np.array([y, th_dot - t1 * v_dot, v_dot**2 - ystar])
+    v_cmd = -float(k @ x_perp)
+    q_dot = np.array([th_dot, v_dot])
+    minv = np.linalg.inv(mass_matrix(phi))
+    h = coriolis(phi, q_dot) @ q_dot + gravity(theta, phi)
+    # q_dd = minv ([u, 0] - h); y_dd = theta_dd - t1 varphi_dd - t2 varphi_dot^2 = a u + b.
+    a = minv[0, 0] - t1 * minv[1, 0]
+    b = -(minv[0] - t1 * minv[1]) @ h - t2 * v_dot**2
+    return (v_cmd - b) / a
 
 
 def launch(varphi_dot0: float = 4.3) -> np.ndarray:

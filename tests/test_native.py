@@ -74,7 +74,9 @@ def test_terminal_events_sit_on_the_physics(robot, reduced):
     ]
     natives = {}
     for kw, kind, g in cases:
-        scipy_run, native = natives[kind] = _pair(robot, FeedForward(reduced), x0, reduced, duration=6.0, **kw)
+        scipy_run, native = natives[kind] = _pair(
+            robot, FeedForward(reduced), x0, reduced, duration=6.0, **kw
+        )
         assert native.status == scipy_run.status == kind
         assert abs(g(native)) < 1e-9
         # After the unstable growth of about 4 s, rounding shows at the 1e-6 level.

@@ -135,6 +135,16 @@ def test_integral_of_motion_constant_over_ten_periods(reduced):
     assert np.max(np.abs(err)) <= 1e-8 * vd0**2
 
 
+def test_stacked_dense_output_is_scipys_polynomial(reduced):
+    """The vectorized quadrature table evaluates SciPy's own interpolant, bit for bit,
+    inside the period and at its ends."""
+    q = reduced.period_quadrature(0.0)
+    phi = np.concatenate(
+        [np.linspace(q.phi0, q.phi_end, 5001), [q.phi0, q.phi_end], q.sol.sol.ts[1:-1]]
+    )
+    np.testing.assert_array_equal(q.table(phi), q.sol.sol(phi))
+
+
 def test_integral_of_motion_with_asymmetric_vhc(robot):
     """A VHC without the varphi -> -varphi symmetry still has I0 = 0 along solutions."""
     rd = ReducedDynamics(robot.dynamics, FourierVHC((-0.3, 0.05)))

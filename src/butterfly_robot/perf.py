@@ -20,9 +20,15 @@ from types import ModuleType
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-__all__ = ["load_reference", "run_bench"]
+__all__ = ["RTOL", "load_reference", "run_bench"]
+
+FloatArray = NDArray[np.float64]
+
+#: Tolerance of every timed simulation (rtol = atol).
+RTOL = 1e-9
 
 #: Where the reference is, relative to this file in a source checkout.
 REFERENCE = Path(__file__).resolve().parents[2] / "benchmarks" / "reference.py"
@@ -58,19 +64,25 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
     return statistics.median(times)
 
 
-def _stabilized_run(duration: float, compiled: bool = False) -> int:
+def _stabilized_setup() -> tuple[Any, FloatArray]:
     from butterfly_robot.config import RobotConfig
-    from butterfly_robot.simulation import SimulationOptions, on_constraint, simulate
+    from butterfly_robot.simulation import on_constraint
 
     stab = _cached_stabilizer(RobotConfig())
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
     x0[0] += 0.02
-    opts = SimulationOptions(duration=duration, compiled=compiled)
-    res = simulate(stab.robot, stab.controller, x0, opts, reduced=stab.reduced)
-    return res.rhs_evaluations
+    return stab, x0
 
 
-# One design per worker process: the batch measures runs, not the Riccati design.
+def _stabilized_run(duration: float, compiled: bool) -> Any:
+    from butterfly_robot.simulation import SimulationOptions, simulate
+
+    stab, x0 = _stabilized_setup()
+    opts = SimulationOptions(duration=duration, rtol=RTOL, atol=RTOL, compiled=compiled)
+    return simulate(stab.robot, stab.controller, x0, opts, reduced=stab.reduced)
+
+
+# One design per process: the measurements time runs, not the Riccati design.
 _STAB: dict[str, Any] = {}
 
 
@@ -83,12 +95,29 @@ def _cached_stabilizer(cfg: Any) -> Any:
 
 
 def run_bench(
-    batch: int = 20, repeats: int = 3, progress: Callable[[str], None] | None = None
+    batch: int = 1000,
+    repeats: int = 3,
+    progress: Callable[[str], None] | None = None,
+    *,
+    reference_stabilized: bool = True,
 ) -> dict[str, Any]:
-    """Measure the package and the reference on the same work (see ``docs/performance.md``)."""
+    """Measure the package and the reference on the same work (see ``docs/performance.md``).
+
+    Parameters
+    ----------
+    batch : int
+        Stabilized 20-s runs of the batch, through ``run_robustness`` and a process pool.
+    repeats : int
+        Runs per measurement; the median is reported.
+    reference_stabilized : bool
+        Also run the reference's 30-s stabilized simulation (once; it takes minutes).
+    """
     from butterfly_robot import Robot, SineVHC
+    from butterfly_robot.config import RobotConfig
     from butterfly_robot.planning import ReducedDynamics
     from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+    from butterfly_robot.simulation._native import native_simulator
+    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)
     ref = load_reference()
@@ -97,6 +126,8 @@ def run_bench(
     xi0 = ref.launch(4.3)
     p = reduced.parameter_values
     f_ff, f_rhs = reduced.f_feedforward, robot.dynamics.f_xi_dot
+    ff = FeedForward(reduced)
+    native = native_simulator(robot.dynamics, *_torque(ff), reduced)
 
     def pkg_rhs() -> None:
         for _ in range(1000):
@@ -106,44 +137,36 @@ def run_bench(
         for _ in range(100):
             ref.rhs(0.0, xi0)
 
-    from butterfly_robot.compiled import compile_function
-
-    c_fused = compile_function(reduced.feedforward_rhs())
-
-    def pkg_rhs_compiled() -> None:
-        for _ in range(1000):
-            c_fused.first(xi0, p)
-
     say("right-hand side")
     rhs_pkg = _median_time(pkg_rhs, repeats) / 1000
-    rhs_c = _median_time(pkg_rhs_compiled, repeats) / 1000
+    n_c = 200_000
+    rhs_c = _median_time(lambda: native.rhs_loop(xi0, n_c, pc=p, pr=p), repeats) / n_c
     rhs_ref = _median_time(ref_rhs, repeats) / 100
 
     say("5 s open-loop simulation")
     x0 = on_constraint(reduced, 0.0, 4.3)
-    opts = SimulationOptions(duration=5.0, rtol=1e-9, atol=1e-9)
+    opts = SimulationOptions(duration=5.0, rtol=RTOL, atol=RTOL)
     holder: dict[str, Any] = {}
 
     def pkg_sim() -> None:
-        holder["pkg"] = simulate(robot, FeedForward(reduced), x0, opts, reduced=reduced)
+        holder["pkg"] = simulate(robot, ff, x0, opts, reduced=reduced)
 
     opts_c = replace(opts, compiled=True)
 
-    def pkg_sim_compiled() -> None:
-        holder["pkg_c"] = simulate(robot, FeedForward(reduced), x0, opts_c, reduced=reduced)
+    def pkg_sim_native() -> None:
+        holder["pkg_c"] = simulate(robot, ff, x0, opts_c, reduced=reduced)
 
     def ref_sim() -> None:
         holder["ref"] = solve_ivp(
-            ref.rhs, (0.0, 5.0), xi0, method="DOP853", rtol=1e-9, atol=1e-9, dense_output=True
+            ref.rhs, (0.0, 5.0), xi0, method="DOP853", rtol=RTOL, atol=RTOL, dense_output=True
         )
 
     sim_pkg = _median_time(pkg_sim, repeats)
-    pkg_sim_compiled()  # compile (or load) outside the timing
-    sim_c = _median_time(pkg_sim_compiled, repeats)
+    sim_c = _median_time(pkg_sim_native, max(repeats, 5))
     sim_ref = _median_time(ref_sim, max(1, repeats - 2))
     # Same trajectory over the first period (before the open-loop error grows).
     period = 1.9482278649687386
-    pkg, rs = holder["pkg"], holder["ref"]
+    pkg, rs = holder["pkg_c"], holder["ref"]
     mask = pkg.t <= period
     ref_phi = rs.sol(pkg.t[mask])[1]
     pkg_phi = robot.dynamics.to_internal(pkg.states[mask])[:, 1]
@@ -155,14 +178,20 @@ def run_bench(
 
     say("30 s stabilized simulation")
     _stabilized_run(0.01, compiled=True)  # design and compilation outside the timing
-    stab30 = _median_time(lambda: _stabilized_run(30.0), repeats)
-    stab30_c = _median_time(lambda: _stabilized_run(30.0, compiled=True), repeats)
+    stab30 = _median_time(lambda: _stabilized_run(30.0, compiled=False), max(1, repeats - 2))
+    stab30_c = _median_time(lambda: _stabilized_run(30.0, compiled=True), max(repeats, 5))
+    stab_native = _stabilized_run(30.0, compiled=True)
+    stab_ref: dict[str, Any] = {}
+    if reference_stabilized:
+        say("30 s stabilized simulation, reference (minutes: see docs/performance.md)")
+        stab_ref = _reference_stabilized(ref, 30.0, stab_native, stab30_c)
 
     say(f"batch of {batch} stabilized 20 s runs")
     workers = os.cpu_count() or 1
+    spec = RobustnessSpec(runs=batch, seed=0, duration=20.0, mismatch=0.0, loop="continuous")
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        list(ex.map(_stabilized_run, [20.0] * batch, [True] * batch))
+        study = run_robustness(RobotConfig(), spec, executor=ex)
     batch_s = time.perf_counter() - start
     return {
         "machine": {
@@ -172,28 +201,65 @@ def run_bench(
         },
         "rhs_us": {
             "package": rhs_pkg * 1e6,
-            "package_compiled": rhs_c * 1e6,
+            "package_native": rhs_c * 1e6,
             "reference": rhs_ref * 1e6,
             "ratio": rhs_ref / rhs_pkg,
-            "ratio_compiled": rhs_ref / rhs_c,
+            "ratio_native": rhs_ref / rhs_c,
         },
         "open_loop_5s_ms": {
             "package": sim_pkg * 1e3,
-            "package_compiled": sim_c * 1e3,
+            "package_native": sim_c * 1e3,
             "reference": sim_ref * 1e3,
             "ratio": sim_ref / sim_pkg,
-            "ratio_compiled": sim_ref / sim_c,
-            "package_rhs_evaluations": holder["pkg"].rhs_evaluations,
+            "ratio_native": sim_ref / sim_c,
+            "package_rhs_evaluations": holder["pkg_c"].rhs_evaluations,
             "reference_rhs_evaluations": int(holder["ref"].nfev),
             "first_period_agreement_rad": agreement,
         },
-        "stabilized_30s_ms": {"package": stab30 * 1e3, "package_compiled": stab30_c * 1e3},
+        "stabilized_30s_ms": {
+            "package": stab30 * 1e3,
+            "package_native": stab30_c * 1e3,
+            "package_rhs_evaluations": stab_native.rhs_evaluations,
+            **stab_ref,
+        },
         "batch": {
             "runs": batch,
-            "compiled": True,
+            "loop": "continuous (native)",
             "duration_s": 20.0,
+            "workers": workers,
             "wall_s": batch_s,
             "runs_per_second": batch / batch_s,
-            "projected_1000_runs_s": 1000 * batch_s / batch,
+            "success_rate": study.success_rate,
         },
+    }
+
+
+def _torque(controller: Any) -> tuple[Any, int]:
+    f, pc = controller.torque_function()
+    return f, int(np.size(pc))
+
+
+def _reference_stabilized(
+    ref: ModuleType, duration: float, native: Any, native_s: float
+) -> dict[str, Any]:
+    """The reference's stabilized run: its own model, the package's phase tables."""
+    stab, x0 = _stabilized_setup()
+    c = stab.controller
+    spline = ref.phase_splines(c.phase_grid, c.gain_table, c.speed_squared_table)
+    xi0 = stab.robot.dynamics.to_internal(x0)
+
+    def rhs(t: float, y: FloatArray) -> FloatArray:
+        return ref.rhs(t, y, ref.stabilizing_torque(y, c.phase_origin, c.period, spline))
+
+    start = time.perf_counter()
+    sol = solve_ivp(
+        rhs, (0.0, duration), xi0, method="DOP853", rtol=RTOL, atol=RTOL, dense_output=True
+    )
+    wall = time.perf_counter() - start
+    pkg_xi = stab.robot.dynamics.to_internal(native.states)
+    return {
+        "reference": wall * 1e3,
+        "ratio_native": wall / native_s,
+        "reference_rhs_evaluations": int(sol.nfev),
+        "agreement_rad": float(np.max(np.abs(sol.sol(native.t).T - pkg_xi)[:, :2])),
     }

@@ -196,33 +196,33 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         batch=args.batch,
         repeats=args.repeats,
         progress=lambda s: print(f"bench: {s}", file=sys.stderr, flush=True),
+        reference_stabilized=not args.skip_reference_stabilized,
     )
     if args.json:
         _print_json(res)
         return 0
     m = res["machine"]
     print(f"machine: {m['cpu_count']} cores, {m['processor']}, Python {m['python']}")
-    r, s, st = res["rhs_us"], res["open_loop_5s_ms"], res["stabilized_30s_ms"]
-    print(f"{'work':<36} {'package':>9} {'compiled':>9} {'reference':>10} {'ratio':>7}")
-    print(
-        f"{'RHS with feed-forward (us/call)':<36} {r['package']:9.2f} {r['package_compiled']:9.2f} "
-        f"{r['reference']:10.2f} {r['ratio_compiled']:7.1f}"
-    )
-    print(
-        f"{'5 s open loop, rtol 1e-9 (ms)':<36} {s['package']:9.1f} {s['package_compiled']:9.1f} "
-        f"{s['reference']:10.1f} {s['ratio_compiled']:7.1f}"
-    )
-    print(
-        f"{'30 s stabilized, ideal (ms)':<36} {st['package']:9.1f} {st['package_compiled']:9.1f} "
-        f"{'n/a':>10}"
-    )
+    print(f"{'work':<38} {'package':>10} {'native':>9} {'reference':>10} {'ratio':>8}")
+    rows = [
+        ("RHS with feed-forward (us/call)", res["rhs_us"], "{:.3g}"),
+        ("5 s open loop, rtol 1e-9 (ms)", res["open_loop_5s_ms"], "{:.3g}"),
+        ("30 s stabilized, ideal (ms)", res["stabilized_30s_ms"], "{:.4g}"),
+    ]
+    for label, row, fmt in rows:
+        ref = fmt.format(row["reference"]) if "reference" in row else "n/a"
+        ratio = f"{row['ratio_native']:.0f}" if "ratio_native" in row else ""
+        print(
+            f"{label:<38} {fmt.format(row['package']):>10} "
+            f"{fmt.format(row['package_native']):>9} {ref:>10} {ratio:>8}"
+        )
     b = res["batch"]
     print(
-        f"batch of {b['runs']} compiled stabilized 20 s runs: {b['runs_per_second']:.2f} runs/s, "
-        f"1000 runs projected {b['projected_1000_runs_s']:.0f} s"
+        f"batch of {b['runs']} stabilized 20 s runs ({b['loop']}, {b['workers']} workers): "
+        f"{b['wall_s']:.1f} s, {b['runs_per_second']:.0f} runs/s, success {b['success_rate']:.0%}"
     )
-    print("ratio = reference / compiled package")
-    agree = s["first_period_agreement_rad"]
+    print("package: CasADi virtual machine + SciPy; native: compiled C; ratio: reference / native")
+    agree = res["open_loop_5s_ms"]["first_period_agreement_rad"]
     print(f"package and reference agree to {agree:.2g} rad over the first period")
     return 0
 
@@ -231,7 +231,12 @@ def register_bench(sub: Any) -> None:
     p = sub.add_parser("bench", help="speed of the package next to a plain NumPy/SciPy model")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument(
-        "--batch", type=int, default=20, help="stabilized runs in the batch (default 20)"
+        "--batch", type=int, default=1000, help="stabilized runs in the batch (default 1000)"
+    )
+    p.add_argument(
+        "--skip-reference-stabilized",
+        action="store_true",
+        help="skip the reference's 30 s stabilized run (it takes minutes)",
     )
     p.add_argument("--repeats", type=int, default=3, help="repeats per measurement (median)")
     p.set_defaults(func=_cmd_bench)

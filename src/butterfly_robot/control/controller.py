@@ -147,6 +147,15 @@ class TransverseController:
             np.concatenate([k_s[:-1], k_s[:1]]),
             bc_type="periodic",
         )(grid)
+        #: The phase tables behind the controller (inspectable; the benchmark's
+        #: hand-written reference controller interpolates the same ones):
+        #: phase = varphi - phase_origin modulo ``period``, gains ``K`` (N+1, 3) and
+        #: ``Y*`` (N+1,) at ``phase_grid`` (N+1,).
+        self.phase_origin = float(v0)
+        self.period = float(per)
+        self.phase_grid = np.linspace(0.0, per, PHASE_POINTS + 1)
+        self.gain_table = np.asarray(k_grid, dtype=float)
+        self.speed_squared_table = np.asarray(ystar, dtype=float)
         s = rd.dynamics.sym
         xi = s.xi
         geo = s.geo

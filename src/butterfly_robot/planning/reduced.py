@@ -27,6 +27,7 @@ through the periodicity of ``alpha``, ``beta``, ``gamma``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -208,6 +209,31 @@ class ReducedDynamics:
         return hit
 
 
+class _StackedDop853:
+    """SciPy's DOP853 dense output with its pieces stacked into arrays, so that many
+    points evaluate in a few vectorized operations (``OdeSolution`` loops over its pieces
+    in Python: 2 ms for the 444 samples of a 5-s run, against 0.05 ms here). The same
+    polynomial, in the same order of operations as ``Dop853DenseOutput``."""
+
+    def __init__(self, sol: Any) -> None:
+        pieces = sol.interpolants
+        self.breaks = np.asarray(sol.ts, dtype=float)
+        self.t_old = np.array([q.t_old for q in pieces])
+        self.h = np.array([q.h for q in pieces])
+        self.y_old = np.array([q.y_old for q in pieces])  # (S, n)
+        self.F = np.array([q.F for q in pieces])  # (S, 7, n)
+
+    def __call__(self, t: FloatArray) -> FloatArray:
+        """Values at ``t`` (1-D), shape ``(n, len(t))``."""
+        i = np.clip(np.searchsorted(self.breaks, t, side="left") - 1, 0, len(self.h) - 1)
+        x = ((t - self.t_old[i]) / self.h[i])[:, None]
+        y = np.zeros((t.size, self.y_old.shape[1]))
+        for j in range(self.F.shape[1]):
+            y += self.F[i, self.F.shape[1] - 1 - j]
+            y *= x if j % 2 == 0 else 1 - x
+        return (y + self.y_old[i]).T
+
+
 @dataclass(frozen=True)
 class _PeriodQuadrature:
     phi0: float
@@ -215,6 +241,12 @@ class _PeriodQuadrature:
     sol: Any
     psi_period: float
     f_period: float
+
+    @cached_property
+    def table(self) -> Any:
+        if all(hasattr(q, "F") for q in self.sol.sol.interpolants):
+            return _StackedDop853(self.sol.sol)
+        return self.sol.sol  # another SciPy: its own evaluation
 
 
 def _integrate_period(reduced: ReducedDynamics, varphi0: float) -> _PeriodQuadrature:
@@ -292,7 +324,7 @@ class IntegralOfMotion:
         else:
             phi = np.asarray(phi, dtype=float).reshape(v.shape) - k * per
         phi = np.clip(phi, self._q.phi0, self._q.phi_end)
-        y = self._q.sol.sol(phi.ravel())
+        y = self._q.table(phi.ravel())
         psi_r = y[0].reshape(v.shape)
         f_r = y[1].reshape(v.shape)
         pp, fp = self._q.psi_period, self._q.f_period

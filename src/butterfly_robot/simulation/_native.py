@@ -183,6 +183,8 @@ class NativeSimulator:
         ]  # fmt: skip
         lib.bfr_series.restype = ctypes.c_int
         lib.bfr_series.argtypes = [dp, dp, dp, dp, lg, dp]
+        lib.bfr_rhs_loop.restype = ctypes.c_int
+        lib.bfr_rhs_loop.argtypes = [dp, dp, dp, lg, dp]
         self._lib = lib
 
     def _params(self, pc: ArrayLike, pr: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
@@ -264,6 +266,23 @@ class NativeSimulator:
             t_end=t_end.value,
             xi_end=y_end,
         )
+
+    def rhs_loop(
+        self, xi: ArrayLike, n: int, *, pc: ArrayLike, pr: ArrayLike | None = None
+    ) -> FloatArray:
+        """Evaluate the closed-loop right-hand side ``n`` times at ``xi`` inside C (the
+        benchmark's cost per call without Python); returns ``xi_dot``."""
+        pc_a, pr_a = self._params(pc, pr)
+        x = np.ascontiguousarray(xi, dtype=float).ravel()
+        out = np.zeros(4)
+        dp = ctypes.POINTER(ctypes.c_double)
+        rc = self._lib.bfr_rhs_loop(
+            pc_a.ctypes.data_as(dp), pr_a.ctypes.data_as(dp), x.ctypes.data_as(dp), n,
+            out.ctypes.data_as(dp),
+        )  # fmt: skip
+        if rc != 0:
+            raise RuntimeError(f"bfr_rhs_loop failed: {STATUS.get(rc, rc)}")
+        return out
 
     def series(
         self, xi: ArrayLike, *, pc: ArrayLike, pr: ArrayLike | None = None

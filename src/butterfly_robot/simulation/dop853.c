@@ -443,3 +443,16 @@ int bfr_series(const double *pc, const double *pr, const double *q, const double
     model_free(&m);
     return m.failed ? BFR_MODEL_FAILED : BFR_DONE;
 }
+
+/* n evaluations of the closed-loop right-hand side at xi (for the benchmark). */
+int bfr_rhs_loop(const double *pc, const double *pr, const double *xi, long n, double *out) {
+    const double q[3] = {0.0, 0.0, 0.0};
+    Model m;
+    if (!model_init(&m, pc, pr, q)) {
+        model_free(&m);
+        return BFR_NO_MEMORY;
+    }
+    for (long k = 0; k < n; k++) rhs(&m, xi, out);
+    model_free(&m);
+    return m.failed ? BFR_MODEL_FAILED : BFR_DONE;
+}
