@@ -7,11 +7,13 @@ python -m pytest benchmarks -q
 from __future__ import annotations
 
 import pytest
+from scipy.integrate import solve_ivp
 
 from butterfly_robot import Robot, SineVHC
-from butterfly_robot.perf import load_reference
+from butterfly_robot.perf import _stabilized_setup, load_reference
 from butterfly_robot.planning import ReducedDynamics
 from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+from butterfly_robot.simulation._native import native_simulator
 
 pytest.importorskip("pytest_benchmark")
 
@@ -36,8 +38,32 @@ def test_rhs_reference(benchmark, setup):
     benchmark(lambda: ref.rhs(0.0, xi))
 
 
-def test_open_loop_5s_package(benchmark, setup):
+def test_rhs_native(benchmark, setup):
+    robot, reduced, ref = setup
+    xi = ref.launch(4.3)
+    p = reduced.parameter_values
+    f, pc = FeedForward(reduced).torque_function()
+    sim = native_simulator(robot.dynamics, f, pc.size, reduced)
+    n = 10_000
+    benchmark.extra_info["calls_per_round"] = n
+    benchmark(lambda: sim.rhs_loop(xi, n, pc=pc, pr=p))
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["interpreted", "native"])
+def test_open_loop_5s_package(benchmark, setup, compiled):
     robot, reduced, _ = setup
     x0 = on_constraint(reduced, 0.0, 4.3)
-    opts = SimulationOptions(duration=5.0, rtol=1e-9, atol=1e-9)
+    opts = SimulationOptions(duration=5.0, rtol=1e-9, atol=1e-9, compiled=compiled)
     benchmark(lambda: simulate(robot, FeedForward(reduced), x0, opts, reduced=reduced))
+
+
+def test_open_loop_5s_reference(benchmark, setup):
+    _, _, ref = setup
+    xi0 = ref.launch(4.3)
+    benchmark(lambda: solve_ivp(ref.rhs, (0.0, 5.0), xi0, method="DOP853", rtol=1e-9, atol=1e-9))
+
+
+def test_stabilized_30s_native(benchmark):
+    stab, x0 = _stabilized_setup()
+    opts = SimulationOptions(duration=30.0, rtol=1e-9, atol=1e-9, compiled=True)
+    benchmark(lambda: simulate(stab.robot, stab.controller, x0, opts, reduced=stab.reduced))

@@ -49,6 +49,32 @@ def _pair(robot, controller, x0, reduced, **kw):
     ]
 
 
+def test_compiled_series_equal_the_virtual_machine(robot, stab):
+    """Torque, forces, energy and VHC error from the library equal CasADi's to 1e-12."""
+    f, pc = stab.controller.torque_function()
+    rd = stab.reduced
+    sim = native_simulator(robot.dynamics, f, pc.size, rd)
+    rng = np.random.default_rng(8)
+    xi = rng.normal(scale=[0.3, 1.0, 1.0, 4.0], size=(40, 4))
+    got = sim.series(xi, pc=pc, pr=rd.parameter_values)
+    u = np.array([stab.controller.torque_internal(0.0, x) for x in xi])
+    fn, fs, energy, varphi = (np.asarray(o).ravel() for o in robot.dynamics.f_forces(xi.T, u))
+    want = {
+        "u": u,
+        "normal_force": fn,
+        "friction_force": fs,
+        "energy": energy,
+        "varphi": varphi,
+        "vhc_error": np.asarray(rd.f_vhc_error(xi.T, rd.parameter_values)).ravel(),
+    }
+    for key, value in want.items():
+        np.testing.assert_allclose(got[key], value, rtol=1e-12, atol=1e-15, err_msg=key)
+    xi_dot = np.asarray(robot.dynamics.f_xi_dot(xi[0], u[0])).ravel()
+    np.testing.assert_allclose(
+        sim.rhs_loop(xi[0], 3, pc=pc, pr=rd.parameter_values), xi_dot, rtol=1e-12
+    )
+
+
 def test_native_takes_scipys_steps(robot, reduced):
     """Same tableau, controller and events: the same steps, to rounding (the open loop
     is unstable at about 6 1/s, so compare over the first second)."""

@@ -11,6 +11,7 @@ from butterfly_robot import SineVHC
 from butterfly_robot.cli.main import main
 from butterfly_robot.perf import load_reference
 from butterfly_robot.planning import ReducedDynamics, nominal_orbit
+from butterfly_robot.simulation import on_constraint
 
 
 def test_reference_rhs_matches(robot):
@@ -42,9 +43,28 @@ def test_reference_follows_the_package_orbit(robot):
     assert np.max(np.abs(sol.y[3] - orbit.varphi_dot)) < 1e-4
 
 
+def test_reference_stabilizing_torque_matches_the_controller():
+    """The hand-written transverse feedback (the reference's own model and PFL, the
+    controller's phase tables) gives the package's torque near the orbit."""
+    from butterfly_robot.perf import _stabilized_setup
+
+    ref = load_reference()
+    stab, _ = _stabilized_setup()
+    c = stab.controller
+    spline = ref.phase_splines(c.phase_grid, c.gain_table, c.speed_squared_table)
+    rng = np.random.default_rng(5)
+    for varphi in np.linspace(0.0, 2 * np.pi, 13):
+        on = on_constraint(stab.reduced, varphi, 4.3)
+        xi = stab.robot.dynamics.to_internal(on + rng.normal(scale=[0.02, 0.0, 0.05, 0.05]))
+        u_pkg = c.torque_internal(0.0, xi)
+        u_ref = ref.stabilizing_torque(xi, c.phase_origin, c.period, spline)
+        assert abs(u_ref - u_pkg) <= 1e-5 * max(abs(u_pkg), 1e-3)
+
+
 def test_bench_cli_json(capsys):
-    assert main(["bench", "--json", "--batch", "2", "--repeats", "1"]) == 0
+    argv = ["bench", "--json", "--batch", "2", "--repeats", "1", "--skip-reference-stabilized"]
+    assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["open_loop_5s_ms"]["first_period_agreement_rad"] < 1e-4
     assert data["rhs_us"]["package"] > 0 and data["rhs_us"]["reference"] > 0
-    assert data["batch"]["runs"] == 2
+    assert data["batch"]["runs"] == 2 and data["batch"]["success_rate"] == 1.0

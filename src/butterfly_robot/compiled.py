@@ -35,6 +35,7 @@ __all__ = [
     "compile_function",
     "compiler",
     "generate_c",
+    "use_compiled",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -54,6 +55,11 @@ def cache_dir() -> Path:
     path = base / __version__
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def use_compiled(compiled: bool | None) -> bool:
+    """Resolve a ``compiled`` option: ``None`` (auto) means "if a C compiler is found"."""
+    return compiler() is not None if compiled is None else bool(compiled)
 
 
 def compiler() -> str | None:

@@ -105,6 +105,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             duration=args.duration,
             mu=args.mu,
             progress=progress,
+            compiled=args.compiled,
             **overrides,
         )
         result = simulate_closed_loop(robot, controller, x0, opts)
@@ -193,8 +194,9 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     p.add_argument("--no-contact-check", action="store_true", help="do not stop when F_n <= 0")
     p.add_argument(
         "--compiled",
-        action="store_true",
-        help="evaluate the model as compiled C (needs a C compiler; cached on disk)",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="run in compiled C (default: if a C compiler is found; cached on disk)",
     )
     p.add_argument(
         "--theta-error",

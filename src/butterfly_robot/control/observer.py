@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -103,6 +104,8 @@ class LatencyEKF:
     settings : EKFSettings
     xi0 : ndarray, shape (4,)
         Initial estimate (internal coordinates); ``p0`` its covariance.
+    compiled : bool
+        Evaluate the prediction and the camera model as compiled C.
     """
 
     def __init__(
@@ -113,16 +116,24 @@ class LatencyEKF:
         settings: EKFSettings,
         xi0: FloatArray,
         p0: FloatArray,
+        compiled: bool = False,
     ) -> None:
         self.dynamics = dynamics
         self.settings = settings
-        self.step_fn = rk4_step_function(dynamics, h, 2, jacobian=True)
+        step_fn = rk4_step_function(dynamics, h, 2, jacobian=True)
         s2 = settings.sigma_acc**2
         self.q = np.diag([s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h])
         q_enc = 2 * math.pi / settings.encoder_counts
         self.r_enc = q_enc**2 / 12
         geo = dynamics.sym.geo
-        self.f_cam = sx_function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
+        f_cam = sx_function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
+        if compiled:
+            from butterfly_robot.compiled import compile_function
+
+            self.step_fn: Any = compile_function(step_fn)
+            self.f_cam: Any = compile_function(f_cam)
+        else:
+            self.step_fn, self.f_cam = step_fn, f_cam
         self.x = np.asarray(xi0, dtype=float).copy()
         self.p = np.asarray(p0, dtype=float).copy()
         # (x_post, P_post, u applied after, encoder reading) per step, newest last.
@@ -132,7 +143,7 @@ class LatencyEKF:
 
     def _predict(self, x: FloatArray, p: FloatArray, u: float) -> tuple[FloatArray, FloatArray]:
         xn, jac = self.step_fn(x, u)
-        f = np.asarray(jac)
+        f = np.asarray(jac).reshape(4, 4, order="F")  # compiled: flat, column-major
         return np.asarray(xn).ravel(), f @ p @ f.T + self.q
 
     def _update_scalar(
@@ -172,7 +183,7 @@ class LatencyEKF:
         c, s = math.cos(theta_enc_at_capture), math.sin(theta_enc_at_capture)
         bx = c * ball_world[0] + s * ball_world[1]
         by = -s * ball_world[0] + c * ball_world[1]
-        g, gp, rho = (float(v) for v in self.f_cam(x[1]))
+        g, gp, rho = (float(v[0]) for v in self.f_cam(x[1]))
         meas = math.atan2(bx, by)
         innov = math.remainder(meas - g, 2 * math.pi)
         r = (self.settings.camera_noise / rho) ** 2

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._version import __version__
+from butterfly_robot.compiled import compile_function, use_compiled
 from butterfly_robot.control.controller import TransverseController
 from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
 from butterfly_robot.model._casadi import sx_function
@@ -102,6 +103,9 @@ class LoopOptions:
         Seed of the random generator (camera noise).
     progress : callable or None
         ``progress(t, duration)`` about every 0.5 s of wall time.
+    compiled : bool or None
+        Evaluate the controller, the observer and (without mismatch) the plant as
+        compiled C; ``None`` (default): if a C compiler is found. The numbers are the same.
     """
 
     duration: float = 20.0
@@ -119,6 +123,7 @@ class LoopOptions:
     sample_dt: float = 0.01
     seed: int = 0
     progress: Callable[[float, float], None] | None = None
+    compiled: bool | None = None
 
     @classmethod
     def realistic(cls, **overrides: Any) -> LoopOptions:
@@ -253,7 +258,7 @@ def simulate_closed_loop(
     rng = np.random.default_rng(opts.seed)
     plant = opts.mismatch.apply(robot)
     h = 1.0 / opts.control_rate
-    plant_step = rk4_step_function(
+    plant_step: Any = rk4_step_function(
         plant.dynamics,
         h,
         PLANT_SUBSTEPS,
@@ -262,11 +267,20 @@ def simulate_closed_loop(
         smoothing=FRICTION_SMOOTHING,
     )
     pd = plant.dynamics
-    f_out = sx_function(
+    f_out: Any = sx_function(
         "plant_out",
         [pd.sym.xi, pd.sym.u],
         [pd.sym.normal_force, pd.sym.friction_force, pd.sym.energy, pd.sym.geo.g, pd.sym.world_pos],
     )
+    compiled = use_compiled(opts.compiled)
+    torque: Callable[[float, FloatArray], float] = controller.torque_internal
+    if compiled:
+        torque = controller.compiled_torque()
+        if plant is robot:
+            # A mismatched plant is a new model each run: compiling it (0.3 s) would cost
+            # more than its interpreted steps (about 0.03 s per simulated second).
+            plant_step = compile_function(plant_step)
+            f_out = compile_function(f_out)
     nominal = robot.dynamics
     xi = pd.to_internal(x0)
     n_steps = round(opts.duration * opts.control_rate)
@@ -283,6 +297,7 @@ def simulate_closed_loop(
             EKFSettings(opts.sigma_acc, max(opts.camera_noise, 1e-6), opts.encoder_counts or 2**24),
             xi_hat0,
             p0,
+            compiled=compiled,
         )
     enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
     next_frame = 0.0
@@ -302,7 +317,7 @@ def simulate_closed_loop(
         # Sensors at tick k.
         theta_enc = math.floor(xi[0] / enc_q + 0.5) * enc_q if enc_q else float(xi[0])
         out = f_out(xi, u)
-        fn, fs, energy, varphi = (float(o) for o in out[:4])
+        fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
         pos = np.asarray(out[4]).ravel()
         if k % every == 0 or k == n_steps:
             rec.add(t, xi, varphi, u, fn, fs, energy)
@@ -345,7 +360,7 @@ def simulate_closed_loop(
             if plant is not robot:
                 # The controller's geometry differs: it sees the true varphi, mapped to its phi.
                 xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-        u = float(controller.torque_internal(t, xi_ctrl))
+        u = float(torque(t, xi_ctrl))
         if not math.isfinite(u):
             u = 0.0
         if opts.torque_limit is not None:

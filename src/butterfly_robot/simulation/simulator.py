@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot._version import __version__
+from butterfly_robot.compiled import use_compiled
 from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
@@ -66,13 +67,14 @@ class SimulationOptions:
         End the run when ``|u|`` reaches it (N m); ``None``: no limit.
     progress : callable or None
         Called as ``progress(t, duration)`` at most every 0.5 s of wall time.
-    compiled : bool
+    compiled : bool or None
         Run in compiled C (needs a C compiler; the first use compiles, later ones load
-        from the cache). With ``method="DOP853"`` and a controller that has
-        ``torque_function()`` (all of this package's), the whole run is one call into a
-        C port of SciPy's DOP853 with the same steps, dense output and event location
-        (the native simulator, :mod:`butterfly_robot.simulation._native`); otherwise
-        SciPy integrates with the model compiled.
+        from the cache). ``None`` (default): if a C compiler is found. With
+        ``method="DOP853"`` and a controller that has ``torque_function()`` (all of
+        this package's), the whole run is one call into a C port of SciPy's DOP853
+        with the same steps, dense output and event location (the native simulator,
+        :mod:`butterfly_robot.simulation._native`); otherwise SciPy integrates with
+        the model compiled. The route is recorded in ``metadata["solver"]["route"]``.
     """
 
     duration: float = 5.0
@@ -84,7 +86,7 @@ class SimulationOptions:
     mu: float | None = None
     torque_limit: float | None = None
     progress: Callable[[float, float], None] | None = None
-    compiled: bool = False
+    compiled: bool | None = None
 
     def __post_init__(self) -> None:
         for key in ("duration", "rtol", "atol", "sample_dt"):
@@ -121,6 +123,7 @@ class _Model:
     def __init__(self, robot: Robot, reduced: ReducedDynamics | None, compiled: bool) -> None:
         d = robot.dynamics
         self.dynamics = d
+        self.compiled = compiled
         # Built once per model: the compiled versions are memoized per function object.
         self.f_rhs = d.f_xi_dot
         self.f_forces = d.f_forces
@@ -204,14 +207,15 @@ def simulate(
         )
     if not callable(controller):
         raise ValueError(f"`controller` must be callable as controller(t, x), got {controller!r}")
+    compiled = use_compiled(opts.compiled)
     if (
-        opts.compiled
+        compiled
         and opts.method == "DOP853"
         and callable(getattr(controller, "torque_function", None))
     ):
         return _simulate_native(robot, controller, x0, opts, reduced, launch)
-    model = _Model(robot, reduced, opts.compiled)
-    torque = _torque_fn(controller, model, opts.compiled)
+    model = _Model(robot, reduced, compiled)
+    torque = _torque_fn(controller, model, compiled)
     xi0 = model.dynamics.to_internal(x0)
     counter = [0]
     last_report = [time.perf_counter()]
@@ -434,6 +438,7 @@ def _simulate_native(
         reduced,
         launch if launch is not None else (float(x0[1]), float(x0[3])),
         robot,
+        "native DOP853",
     )
 
 
@@ -468,8 +473,22 @@ def _assemble(
         "varphi": varphi,
         "vhc_error": vhc_err,
     }
+    route = f"scipy {opts.method}" + (" (compiled model)" if model.compiled else "")
     return _result(
-        t, xi, series, status, message, events, nfev, wall, controller, opts, reduced, launch, robot
+        t,
+        xi,
+        series,
+        status,
+        message,
+        events,
+        nfev,
+        wall,
+        controller,
+        opts,
+        reduced,
+        launch,
+        robot,
+        route,
     )
 
 
@@ -487,6 +506,7 @@ def _result(
     reduced: ReducedDynamics | None,
     launch: tuple[float, float],
     robot: Robot,
+    route: str,
 ) -> SimulationResult:
     states = xi.copy()
     states[:, 1] = series["varphi"]
@@ -509,7 +529,7 @@ def _result(
         "controller": describe()
         if callable(describe)
         else {"name": getattr(controller, "name", "custom")},
-        "solver": opts.describe(),
+        "solver": {**opts.describe(), "route": route},
         "launch": {"varphi_rad": launch[0], "varphi_dot_rad_s": launch[1]},
     }
     return SimulationResult(
