@@ -11,6 +11,8 @@ import importlib.util
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -186,6 +188,9 @@ def run_bench(
         say("30 s stabilized simulation, reference (minutes: see docs/performance.md)")
         stab_ref = _reference_stabilized(ref, 30.0, stab_native, stab30_c)
 
+    say("import and first run in a new process")
+    startup = _startup(repeats)
+
     say(f"batch of {batch} stabilized 20 s runs")
     workers = os.cpu_count() or 1
     spec = RobustnessSpec(runs=batch, seed=0, duration=20.0, mismatch=0.0, loop="continuous")
@@ -222,6 +227,7 @@ def run_bench(
             "package_rhs_evaluations": stab_native.rhs_evaluations,
             **stab_ref,
         },
+        "startup_s": startup,
         "batch": {
             "runs": batch,
             "loop": "continuous (native)",
@@ -231,6 +237,44 @@ def run_bench(
             "runs_per_second": batch / batch_s,
             "success_rate": study.success_rate,
         },
+    }
+
+
+#: A new process's first 5 s run (the libraries are in the disk cache by then).
+_FIRST_RUN = """
+import time
+t0 = time.perf_counter()
+from butterfly_robot import Robot, SineVHC
+from butterfly_robot.planning import ReducedDynamics
+from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+t1 = time.perf_counter()
+robot = Robot()
+rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))
+res = simulate(robot, FeedForward(rd), on_constraint(rd, 0.0, 4.3),
+               SimulationOptions(duration=5.0, compiled=True), reduced=rd)
+assert res.metadata["solver"]["route"] == "native DOP853"
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def _startup(repeats: int) -> dict[str, float]:
+    """Import time and a new process's first run, medians over ``repeats`` processes."""
+
+    def run(code: str) -> tuple[float, list[float]]:
+        start = time.perf_counter()
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        )
+        return time.perf_counter() - start, [float(v) for v in out.stdout.split()]
+
+    bare = statistics.median(run("pass")[0] for _ in range(repeats))
+    imports = statistics.median(run("import butterfly_robot")[0] for _ in range(repeats))
+    first = [run(_FIRST_RUN)[1] for _ in range(repeats)]
+    return {
+        "interpreter": bare,
+        "import_package": imports - bare,
+        "import_simulation": statistics.median(f[0] for f in first),
+        "first_5s_run_with_model_build": statistics.median(f[1] for f in first),
     }
 
 

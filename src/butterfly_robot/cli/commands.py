@@ -216,6 +216,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             f"{label:<38} {fmt.format(row['package']):>10} "
             f"{fmt.format(row['package_native']):>9} {ref:>10} {ratio:>8}"
         )
+    st = res["startup_s"]
+    print(
+        f"import: {st['import_package']:.2f} s (package), {st['import_simulation']:.2f} s "
+        f"(simulation API); new process, warm cache: model and first 5 s run "
+        f"{st['first_5s_run_with_model_build']:.2f} s"
+    )
     b = res["batch"]
     print(
         f"batch of {b['runs']} stabilized 20 s runs ({b['loop']}, {b['workers']} workers): "
