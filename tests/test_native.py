@@ -58,7 +58,8 @@ def test_compiled_series_equal_the_virtual_machine(robot, stab):
     xi = rng.normal(scale=[0.3, 1.0, 1.0, 4.0], size=(40, 4))
     got = sim.series(xi, pc=pc, pr=rd.parameter_values)
     u = np.array([stab.controller.torque_internal(0.0, x) for x in xi])
-    fn, fs, energy, varphi = (np.asarray(o).ravel() for o in robot.dynamics.f_forces(xi.T, u))
+    forces = robot.dynamics.f_forces(xi.T, u.reshape(1, -1))
+    fn, fs, energy, varphi = (np.asarray(o).ravel() for o in forces)
     want = {
         "u": u,
         "normal_force": fn,
