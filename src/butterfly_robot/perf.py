@@ -147,7 +147,7 @@ def run_bench(
 
     say("5 s open-loop simulation")
     x0 = on_constraint(reduced, 0.0, 4.3)
-    opts = SimulationOptions(duration=5.0, rtol=RTOL, atol=RTOL)
+    opts = SimulationOptions(duration=5.0, rtol=RTOL, atol=RTOL, compiled=False)
     holder: dict[str, Any] = {}
 
     def pkg_sim() -> None:
