@@ -88,3 +88,25 @@ def test_second_process_loads_from_the_cache(robot, monkeypatch):
     again = compile_function(robot.dynamics.f_xi_dot)
     assert again.path == first.path
     assert not list(cache_dir().glob(".*.part"))
+
+
+def test_realistic_loop_compiled_is_bit_identical():
+    """Controller, observer and plant in C give the interpreted loop's numbers exactly,
+    with and without a mismatched (interpreted) plant."""
+    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+
+    stab = stabilizer_from_config(RobotConfig())
+    x0 = on_constraint(stab.reduced, 0.0, 4.3)
+    x0[0] += 0.01
+    for mm in (Mismatch(), Mismatch(0.02, -0.02, 0.01)):
+        runs = [
+            simulate_closed_loop(
+                stab.robot,
+                stab.controller,
+                x0,
+                loop_options(None, realistic=True, duration=0.5, mismatch=mm, compiled=c),
+            )
+            for c in (False, True)
+        ]
+        np.testing.assert_array_equal(runs[1].states, runs[0].states)
+        np.testing.assert_array_equal(runs[1].u, runs[0].u)
