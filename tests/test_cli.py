@@ -6,6 +6,9 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+
 from butterfly_robot import Robot
 from butterfly_robot.cli.main import main
 
@@ -128,3 +131,22 @@ def test_bad_c_range_is_a_usage_error(capsys):
         main(["analyze-vhc", "--c-range", "nonsense"])
     assert exc.value.code == 2
     assert "--c-range must look like 0:0.6" in capsys.readouterr().err
+
+
+def test_simulate_routes_are_recorded_and_agree(tmp_path):
+    """--no-compiled runs SciPy in CasADi's virtual machine, --compiled the native
+    simulator; each run says which, and both give the same samples."""
+    from butterfly_robot.compiled import compiler
+    from butterfly_robot.simulation import SimulationResult
+
+    if compiler() is None:
+        pytest.skip("the native route needs a C compiler")
+    runs = {}
+    for flag, route in (("--no-compiled", "scipy DOP853"), ("--compiled", "native DOP853")):
+        out = tmp_path / flag.strip("-")
+        assert main(["simulate", "--duration", "1", flag, "--out", str(out)]) == 0
+        meta = json.loads((out / "run.json").read_text())
+        assert meta["metadata"]["solver"]["route"] == route
+        runs[route] = SimulationResult.load(out / "run.npz")
+    a, b = runs.values()
+    np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-11)
