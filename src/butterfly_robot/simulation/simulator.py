@@ -308,22 +308,23 @@ def simulate(
             status, message = "failed", f"the state became non-finite at t = {exc.args[0]:.6g} s"
             ts, ys = np.zeros(1), xi0[:, None]
     wall = time.perf_counter() - start
-    return _assemble(
-        model,
-        torque,
-        ts,
-        ys.T,
-        status,
-        message,
-        tuple(found),
-        counter[0],
-        wall,
-        controller,
-        opts,
-        reduced,
-        launch if launch is not None else (float(x0[1]), float(x0[3])),
-        robot,
-    )
+    run = _Run(robot, controller, opts, reduced, _launch(x0, launch))
+    return _assemble(run, model, torque, ts, ys.T, status, message, tuple(found), counter[0], wall)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What a run was asked to do (for assembling its result)."""
+
+    robot: Robot
+    controller: Controller
+    opts: SimulationOptions
+    reduced: ReducedDynamics | None
+    launch: tuple[float, float]
+
+
+def _launch(x0: FloatArray, launch: tuple[float, float] | None) -> tuple[float, float]:
+    return launch if launch is not None else (float(x0[1]), float(x0[3]))
 
 
 def _terminal_message(event: Event, opts: SimulationOptions) -> str:
@@ -424,25 +425,12 @@ def _simulate_native(
             message += f" ({out.events_found - len(out.events)} later events not stored)"
     series = sim.series(xis, pc=pc, pr=pr)
     wall = time.perf_counter() - start
-    return _result(
-        ts,
-        xis,
-        series,
-        status,
-        message,
-        tuple(found),
-        nfev,
-        wall,
-        controller,
-        opts,
-        reduced,
-        launch if launch is not None else (float(x0[1]), float(x0[3])),
-        robot,
-        "native DOP853",
-    )
+    run = _Run(robot, controller, opts, reduced, _launch(x0, launch))
+    return _result(run, ts, xis, series, status, message, tuple(found), nfev, wall, "native DOP853")
 
 
 def _assemble(
+    run: _Run,
     model: _Model,
     torque: Callable[[float, FloatArray], float],
     t: FloatArray,
@@ -452,17 +440,13 @@ def _assemble(
     events: tuple[Event, ...],
     nfev: int,
     wall: float,
-    controller: Controller,
-    opts: SimulationOptions,
-    reduced: ReducedDynamics | None,
-    launch: tuple[float, float],
-    robot: Robot,
 ) -> SimulationResult:
     u = np.array([torque(float(tk), xk) for tk, xk in zip(t, xi, strict=True)])
     fn, fs, energy, varphi = (np.asarray(o).ravel() for o in model.f_forces(xi.T, u.reshape(1, -1)))
+    rd = run.reduced
     vhc_err = (
-        np.asarray(reduced.f_vhc_error(xi.T, reduced.parameter_values)).ravel()
-        if reduced is not None
+        np.asarray(rd.f_vhc_error(xi.T, rd.parameter_values)).ravel()
+        if rd is not None
         else np.full(len(t), np.nan)
     )
     series = {
@@ -473,26 +457,12 @@ def _assemble(
         "varphi": varphi,
         "vhc_error": vhc_err,
     }
-    route = f"scipy {opts.method}" + (" (compiled model)" if model.compiled else "")
-    return _result(
-        t,
-        xi,
-        series,
-        status,
-        message,
-        events,
-        nfev,
-        wall,
-        controller,
-        opts,
-        reduced,
-        launch,
-        robot,
-        route,
-    )
+    route = f"scipy {run.opts.method}" + (" (compiled model)" if model.compiled else "")
+    return _result(run, t, xi, series, status, message, events, nfev, wall, route)
 
 
 def _result(
+    run: _Run,
     t: FloatArray,
     xi: FloatArray,
     series: dict[str, FloatArray],
@@ -501,13 +471,10 @@ def _result(
     events: tuple[Event, ...],
     nfev: int,
     wall: float,
-    controller: Controller,
-    opts: SimulationOptions,
-    reduced: ReducedDynamics | None,
-    launch: tuple[float, float],
-    robot: Robot,
     route: str,
 ) -> SimulationResult:
+    reduced, controller, opts = run.reduced, run.controller, run.opts
+    launch = run.launch
     states = xi.copy()
     states[:, 1] = series["varphi"]
     if reduced is not None:
@@ -525,7 +492,7 @@ def _result(
     describe = getattr(controller, "describe", None)
     meta = {
         "package_version": __version__,
-        "parameters": _params_dict(robot),
+        "parameters": _params_dict(run.robot),
         "controller": describe()
         if callable(describe)
         else {"name": getattr(controller, "name", "custom")},
