@@ -146,6 +146,7 @@ def test_non_finite_state_ends_the_run_as_failed(robot, reduced):
     )
     assert res.status == "failed"
     assert "non-finite" in res.message
+    np.testing.assert_array_equal(res.states[0], x0)
 
 
 def test_progress_can_abort_and_free_rolling_conserves_energy(robot):

@@ -421,6 +421,8 @@ def _simulate_native(
         elif out.status != 0:
             status = "failed"
             message = f"integrator failed at t = {out.t_end:.6g} s: {out.message}"
+            if ts.size == 0:  # failed on the first step: keep the initial state
+                ts, xis = np.zeros(1), xi0[None, :]
         if out.events_found > len(out.events):
             message += f" ({out.events_found - len(out.events)} later events not stored)"
     series = sim.series(xis, pc=pc, pr=pr)
