@@ -92,7 +92,7 @@ def test_second_process_loads_from_the_cache(robot, monkeypatch):
 
 def test_realistic_loop_compiled_is_bit_identical():
     """Controller, observer and plant in C give the interpreted loop's numbers exactly,
-    with and without a mismatched (interpreted) plant."""
+    with and without a mismatched plant (compiled outside the cache)."""
     from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
 
     stab = stabilizer_from_config(RobotConfig())
@@ -110,3 +110,4 @@ def test_realistic_loop_compiled_is_bit_identical():
         ]
         np.testing.assert_array_equal(runs[1].states, runs[0].states)
         np.testing.assert_array_equal(runs[1].u, runs[0].u)
+    assert len(list(cache_dir().glob("plant_out_*.so"))) == 1  # the unmismatched plant only

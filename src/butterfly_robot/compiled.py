@@ -70,16 +70,17 @@ def compiler() -> str | None:
     return None
 
 
-def build_library(name: str, sources: dict[str, bytes]) -> Path:
+def build_library(name: str, sources: dict[str, bytes], folder: Path | None = None) -> Path:
     """Compile C ``sources`` (file name -> text) into one shared library, or find it cached.
 
     The cache key is the hash of every source, the flags and the package version (the
     folder). ``.c`` files are compiled; other files (headers) are only written beside them.
+    ``folder`` replaces the disk cache (:func:`cache_dir`).
     """
     digest_src = hashlib.sha256(" ".join(CFLAGS).encode())
     for fname in sorted(sources):
         digest_src.update(fname.encode() + b"\0" + sources[fname] + b"\0")
-    target = cache_dir() / f"{name}_{digest_src.hexdigest()[:20]}.so"
+    target = (folder or cache_dir()) / f"{name}_{digest_src.hexdigest()[:20]}.so"
     if target.exists():
         return target
     cc = compiler()
@@ -113,8 +114,8 @@ def generate_c(name: str, functions: list[ca.Function]) -> bytes:
         return Path(cg.generate(tmp + os.sep)).read_bytes()
 
 
-def _build(fn: ca.Function) -> Path:
-    return build_library(fn.name(), {f"{fn.name()}.c": generate_c(fn.name(), [fn])})
+def _build(fn: ca.Function, folder: Path | None = None) -> Path:
+    return build_library(fn.name(), {f"{fn.name()}.c": generate_c(fn.name(), [fn])}, folder)
 
 
 class CompiledFunction:
@@ -124,7 +125,7 @@ class CompiledFunction:
     (column-major, like ``numpy.asarray(casadi_output).ravel(order='F')``).
     """
 
-    def __init__(self, fn: ca.Function) -> None:
+    def __init__(self, fn: ca.Function, persistent: bool = True) -> None:
         for i in range(fn.n_in()):
             if not fn.sparsity_in(i).is_dense():
                 raise ValueError(f"input {i} of {fn.name()!r} must be dense")
@@ -132,8 +133,14 @@ class CompiledFunction:
             if not fn.sparsity_out(i).is_dense():
                 raise ValueError(f"output {i} of {fn.name()!r} must be dense")
         self.name = fn.name()
-        self.path = _build(fn)
-        self._lib = ctypes.CDLL(str(self.path))
+        if persistent:
+            self.path = _build(fn)
+            self._lib = ctypes.CDLL(str(self.path))
+        else:
+            # A loaded library stays mapped after its file is gone: nothing is left on disk.
+            with tempfile.TemporaryDirectory() as tmp:
+                self.path = _build(fn, Path(tmp))
+                self._lib = ctypes.CDLL(str(self.path))
         entry = getattr(self._lib, self.name)
         entry.restype = ctypes.c_int
         sizes = [ctypes.c_longlong() for _ in range(4)]
@@ -173,8 +180,14 @@ class CompiledFunction:
 _MEMO: dict[int, tuple[ca.Function, CompiledFunction]] = {}
 
 
-def compile_function(fn: ca.Function) -> CompiledFunction:
-    """Compile ``fn`` (or load it from the disk cache) and return the callable."""
+def compile_function(fn: ca.Function, persistent: bool = True) -> CompiledFunction:
+    """Compile ``fn`` (or load it from the disk cache) and return the callable.
+
+    ``persistent=False`` compiles into a temporary folder, removed once the library is
+    loaded: for one-off models (a randomly mismatched plant) that would only fill the cache.
+    """
+    if not persistent:
+        return CompiledFunction(fn, persistent=False)
     hit = _MEMO.get(id(fn))
     if hit is not None and hit[0] is fn:
         return hit[1]

@@ -104,8 +104,9 @@ class LoopOptions:
     progress : callable or None
         ``progress(t, duration)`` about every 0.5 s of wall time.
     compiled : bool or None
-        Evaluate the controller, the observer and (without mismatch) the plant as
-        compiled C; ``None`` (default): if a C compiler is found. The numbers are the same.
+        Evaluate the plant, the sensors, the controller and the observer as compiled C;
+        ``None`` (default): if a C compiler is found. The numbers are the same. A
+        mismatched plant is compiled in a temporary folder (0.4 s), not in the cache.
     """
 
     duration: float = 20.0
@@ -276,11 +277,9 @@ def simulate_closed_loop(
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     if compiled:
         torque = controller.compiled_torque()
-        if plant is robot:
-            # A mismatched plant is a new model each run: compiling it (0.3 s) would cost
-            # more than its interpreted steps (about 0.03 s per simulated second).
-            plant_step = compile_function(plant_step)
-            f_out = compile_function(f_out)
+        # A mismatched plant is a new model in each run: compiled, but not kept on disk.
+        plant_step = compile_function(plant_step, persistent=plant is robot)
+        f_out = compile_function(f_out, persistent=plant is robot)
     nominal = robot.dynamics
     xi = pd.to_internal(x0)
     n_steps = round(opts.duration * opts.control_rate)
