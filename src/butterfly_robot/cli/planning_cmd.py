@@ -1,4 +1,4 @@
-"""Sub-commands beyond ``geometry``: planning and simulation."""
+"""The planning commands: ``plan``, ``analyze-vhc`` and ``design-vhc``."""
 
 from __future__ import annotations
 
@@ -6,13 +6,8 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
+from butterfly_robot.cli._output import print_json
 from butterfly_robot.errors import ConfigError
-
-
-def _print_json(data: dict[str, Any]) -> None:
-    from butterfly_robot.cli.main import _print_json as pj
-
-    pj(data)
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
@@ -30,7 +25,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             raise ConfigError(f"no orbit to export: {result.message}")
         result.orbit.to_json(args.export_json, metadata={"config": cfg.to_dict()})
     if args.json:
-        _print_json(result.to_dict())
+        print_json(result.to_dict())
     else:
         print(result.report)
         if result.orbit is not None:
@@ -59,7 +54,7 @@ def _cmd_analyze_vhc(args: argparse.Namespace) -> int:
     res = sine_admissible_interval(Robot(cfg.params).dynamics, args.c_range, points=args.points)
     data = res.to_dict()
     if args.json:
-        _print_json(data)
+        print_json(data)
     else:
         print(f"sine family Theta = varphi - c sin(2 varphi), c in {list(res.c_range)}")
         if not res.intervals:
@@ -70,28 +65,6 @@ def _cmd_analyze_vhc(args: argparse.Namespace) -> int:
         if res.thesis_bounds is not None:
             print(f"  thesis eq. 4.29 (R -> 0):     c < {res.thesis_bounds[1]:.6f}")
     return 0
-
-
-def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Add the sub-commands to the ``sub`` parsers."""
-    p = sub.add_parser("plan", help="VHC feasibility and nominal orbit")
-    common(p)
-    p.add_argument("--export-csv", metavar="FILE", help="write the orbit samples as CSV")
-    p.add_argument("--export-json", metavar="FILE", help="write the orbit samples as JSON")
-    p.add_argument("--points", type=int, default=501, help="orbit samples (default 501)")
-    p.set_defaults(func=_cmd_plan)
-
-    p = sub.add_parser("analyze-vhc", help="admissible c interval of the sine family")
-    common(p)
-    p.add_argument("--c-range", type=_parse_range, default=(0.0, 0.6), metavar="LO:HI")
-    p.add_argument("--points", type=int, default=61, help="scan points (default 61)")
-    p.set_defaults(func=_cmd_analyze_vhc)
-
-    from butterfly_robot.cli import simulate_cmd
-
-    simulate_cmd.register(sub, common)
-    register_design(sub, common)
-    register_bench(sub)
 
 
 def _cmd_design_vhc(args: argparse.Namespace) -> int:
@@ -131,7 +104,7 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
         if args.export:
             save_config(found, args.export)
     if args.json:
-        _print_json(data)
+        print_json(data)
     else:
         print(res.message)
         if res.success:
@@ -144,7 +117,21 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
     return 0 if res.success else 1
 
 
-def register_design(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add ``plan``, ``analyze-vhc`` and ``design-vhc``."""
+    p = sub.add_parser("plan", help="VHC feasibility and nominal orbit")
+    common(p)
+    p.add_argument("--export-csv", metavar="FILE", help="write the orbit samples as CSV")
+    p.add_argument("--export-json", metavar="FILE", help="write the orbit samples as JSON")
+    p.add_argument("--points", type=int, default=501, help="orbit samples (default 501)")
+    p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("analyze-vhc", help="admissible c interval of the sine family")
+    common(p)
+    p.add_argument("--c-range", type=_parse_range, default=(0.0, 0.6), metavar="LO:HI")
+    p.add_argument("--points", type=int, default=61, help="scan points (default 61)")
+    p.set_defaults(func=_cmd_analyze_vhc)
+
     p = sub.add_parser("design-vhc", help="optimize a VHC family and the launch speed")
     common(p)
     p.add_argument("--family", choices=("sine", "fourier", "atan"), default="sine")
@@ -185,64 +172,3 @@ def register_design(sub: Any, common: Callable[[argparse.ArgumentParser], None])
     )
     p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
     p.set_defaults(func=_cmd_design_vhc)
-
-
-def _cmd_bench(args: argparse.Namespace) -> int:
-    import sys
-
-    from butterfly_robot.perf import run_bench
-
-    res = run_bench(
-        batch=args.batch,
-        repeats=args.repeats,
-        progress=lambda s: print(f"bench: {s}", file=sys.stderr, flush=True),
-        reference_stabilized=not args.skip_reference_stabilized,
-    )
-    if args.json:
-        _print_json(res)
-        return 0
-    m = res["machine"]
-    print(f"machine: {m['cpu_count']} cores, {m['processor']}, Python {m['python']}")
-    print(f"{'work':<38} {'package':>10} {'native':>9} {'reference':>10} {'ratio':>8}")
-    rows = [
-        ("RHS with feed-forward (us/call)", res["rhs_us"], "{:.3g}"),
-        ("5 s open loop, rtol 1e-9 (ms)", res["open_loop_5s_ms"], "{:.3g}"),
-        ("30 s stabilized, ideal (ms)", res["stabilized_30s_ms"], "{:.4g}"),
-    ]
-    for label, row, fmt in rows:
-        ref = fmt.format(row["reference"]) if "reference" in row else "n/a"
-        ratio = f"{row['ratio_native']:.0f}" if "ratio_native" in row else ""
-        print(
-            f"{label:<38} {fmt.format(row['package']):>10} "
-            f"{fmt.format(row['package_native']):>9} {ref:>10} {ratio:>8}"
-        )
-    st = res["startup_s"]
-    print(
-        f"import: {st['import_package']:.2f} s (package), {st['import_simulation']:.2f} s "
-        f"(simulation API); new process, warm cache: model and first 5 s run "
-        f"{st['first_5s_run_with_model_build']:.2f} s"
-    )
-    b = res["batch"]
-    print(
-        f"batch of {b['runs']} stabilized 20 s runs ({b['loop']}, {b['workers']} workers): "
-        f"{b['wall_s']:.1f} s, {b['runs_per_second']:.0f} runs/s, success {b['success_rate']:.0%}"
-    )
-    print("package: CasADi virtual machine + SciPy; native: compiled C; ratio: reference / native")
-    agree = res["open_loop_5s_ms"]["first_period_agreement_rad"]
-    print(f"package and reference agree to {agree:.2g} rad over the first period")
-    return 0
-
-
-def register_bench(sub: Any) -> None:
-    p = sub.add_parser("bench", help="speed of the package next to a plain NumPy/SciPy model")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument(
-        "--batch", type=int, default=1000, help="stabilized runs in the batch (default 1000)"
-    )
-    p.add_argument(
-        "--skip-reference-stabilized",
-        action="store_true",
-        help="skip the reference's 30 s stabilized run (it takes minutes)",
-    )
-    p.add_argument("--repeats", type=int, default=3, help="repeats per measurement (median)")
-    p.set_defaults(func=_cmd_bench)

@@ -1,40 +1,15 @@
-"""The ``simulate``, ``stabilize`` and ``robustness`` sub-commands."""
+"""The simulation commands: ``simulate``, ``stabilize`` and ``robustness``."""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from butterfly_robot.cli._output import Progress, print_summary
+
 CONTROLLERS = ("none", "feedforward", "stabilizing")
-
-
-class _Progress:
-    """Progress on stderr, shown only once a run has taken more than a second."""
-
-    def __init__(self, label: str = "simulating") -> None:
-        self.shown = False
-        self.label = label
-
-    def __call__(self, done: float, total: float) -> None:
-        self.shown = True
-        print(f"\r{self.label}: {done:8.3f} / {total:g}", end="", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.shown:
-            print(file=sys.stderr)
-
-
-def _print(summary: dict[str, Any], as_json: bool) -> None:
-    from butterfly_robot.cli.main import _print_json
-
-    if as_json:
-        _print_json(summary)
-        return
-    for k, v in summary.items():
-        print(f"  {k:<34} {v:.6g}" if isinstance(v, float) else f"  {k:<34} {v}")
 
 
 _LOOP_FLAGS = {
@@ -74,7 +49,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.out:
         check_output_dir(Path(args.out), force=args.force)
-    progress = _Progress() if (not args.json or args.progress) else None
+    progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
     sampled = args.realistic or bool(overrides) or bool(cfg.loop)
     controller: Any
@@ -136,7 +111,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             result.save(folder, "run")
 
         write_folder(Path(args.out), write, force=args.force)
-    _print(summary, args.json)
+    print_summary(summary, args.json)
     if args.out and not args.json:
         print(f"wrote {args.out}/run.csv, run.npz, run.json")
     return 0 if result.success else 1
@@ -147,7 +122,7 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
     from butterfly_robot.control import stabilizer_from_config
 
     stab = stabilizer_from_config(load_config(args.config))
-    _print(stab.design.summary(), args.json)
+    print_summary(stab.design.summary(), args.json)
     return 0 if stab.design.stable else 1
 
 
@@ -168,11 +143,11 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         mu=args.mu,
         loop=args.loop,
     )
-    progress = _Progress("runs") if (not args.json or args.progress) else None
+    progress = Progress("runs") if (not args.json or args.progress) else None
     res = run_robustness(cfg, spec, progress=progress)
     if progress is not None:
         progress.close()
-    _print(res.summary(), args.json)
+    print_summary(res.summary(), args.json)
     return 0
 
 
@@ -265,54 +240,3 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
     p.set_defaults(func=_cmd_robustness)
-
-    register_report(sub)
-
-
-def _cmd_reproduce(args: argparse.Namespace) -> int:
-    import time
-
-    from butterfly_robot.config import load_config
-    from butterfly_robot.report import reproduce
-
-    start = time.perf_counter()
-
-    def say(msg: str) -> None:
-        print(f"reproduce {time.perf_counter() - start:6.1f} s  {msg}", file=sys.stderr, flush=True)
-
-    res = reproduce(
-        load_config(args.config), args.out, quick=args.quick, force=args.force, progress=say
-    )
-    print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
-    return 0
-
-
-def _cmd_animate(args: argparse.Namespace) -> int:
-    from butterfly_robot.config import load_config
-    from butterfly_robot.model import Robot
-    from butterfly_robot.report import write_animation
-    from butterfly_robot.simulation import SimulationResult
-
-    cfg = load_config(args.config)
-    run = SimulationResult.load(args.run)
-    out = write_animation(Robot(cfg.params), run, Path(args.out), label=Path(args.run).stem)
-    print(f"wrote {out}")
-    return 0
-
-
-def register_report(sub: Any) -> None:
-    """Add ``reproduce`` and ``animate``."""
-    p = sub.add_parser("reproduce", help="the main job: run the whole study, write an HTML report")
-    p.add_argument("--config", metavar="FILE", help="TOML configuration (default: thesis)")
-    p.add_argument("--out", metavar="DIR", default="report", help="report folder (default: report)")
-    p.add_argument("--quick", action="store_true", help="short runs (under 30 s)")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
-    p.set_defaults(func=_cmd_reproduce)
-
-    p = sub.add_parser("animate", help="animate a saved run as GIF, MP4 (ffmpeg) or HTML")
-    p.add_argument("--config", metavar="FILE", help="TOML configuration of the run's robot")
-    p.add_argument("--run", metavar="FILE", required=True, help="a run's .json or .npz file")
-    p.add_argument(
-        "--out", metavar="FILE", required=True, help="robot.gif, robot.mp4 or robot.html"
-    )
-    p.set_defaults(func=_cmd_animate)

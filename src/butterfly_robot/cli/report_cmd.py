@@ -1,0 +1,58 @@
+"""The report commands: ``reproduce`` (the main job) and ``animate``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    import time
+
+    from butterfly_robot.config import load_config
+    from butterfly_robot.report import reproduce
+
+    start = time.perf_counter()
+
+    def say(msg: str) -> None:
+        print(f"reproduce {time.perf_counter() - start:6.1f} s  {msg}", file=sys.stderr, flush=True)
+
+    res = reproduce(
+        load_config(args.config), args.out, quick=args.quick, force=args.force, progress=say
+    )
+    print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
+    return 0
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.model import Robot
+    from butterfly_robot.report import write_animation
+    from butterfly_robot.simulation import SimulationResult
+
+    cfg = load_config(args.config)
+    run = SimulationResult.load(args.run)
+    out = write_animation(Robot(cfg.params), run, Path(args.out), label=Path(args.run).stem)
+    print(f"wrote {out}")
+    return 0
+
+
+def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add ``reproduce`` and ``animate``."""
+    p = sub.add_parser("reproduce", help="the main job: run the whole study, write an HTML report")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration (default: thesis)")
+    p.add_argument("--out", metavar="DIR", default="report", help="report folder (default: report)")
+    p.add_argument("--quick", action="store_true", help="short runs (under 30 s)")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("animate", help="animate a saved run as GIF, MP4 (ffmpeg) or HTML")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration of the run's robot")
+    p.add_argument("--run", metavar="FILE", required=True, help="a run's .json or .npz file")
+    p.add_argument(
+        "--out", metavar="FILE", required=True, help="robot.gif, robot.mp4 or robot.html"
+    )
+    p.set_defaults(func=_cmd_animate)
