@@ -25,7 +25,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     m = res["machine"]
     print(f"machine: {m['cpu_count']} cores, {m['processor']}, Python {m['python']}")
-    print(f"{'work':<38} {'package':>10} {'native':>9} {'reference':>10} {'ratio':>8}")
+    print(f"{'work':<38} {'interpreted':>11} {'native':>9} {'reference':>10} {'ratio':>8}")
     rows = [
         ("RHS with feed-forward (us/call)", res["rhs_us"], "{:.3g}"),
         ("5 s open loop, rtol 1e-9 (ms)", res["open_loop_5s_ms"], "{:.3g}"),
@@ -35,7 +35,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         ref = fmt.format(row["reference"]) if "reference" in row else "n/a"
         ratio = f"{row['ratio_native']:.0f}" if "ratio_native" in row else ""
         print(
-            f"{label:<38} {fmt.format(row['package']):>10} "
+            f"{label:<38} {fmt.format(row['package']):>11} "
             f"{fmt.format(row['package_native']):>9} {ref:>10} {ratio:>8}"
         )
     st = res["startup_s"]
@@ -49,7 +49,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"batch of {b['runs']} stabilized 20 s runs ({b['loop']}, {b['workers']} workers): "
         f"{b['wall_s']:.1f} s, {b['runs_per_second']:.0f} runs/s, success {b['success_rate']:.0%}"
     )
-    print("package: CasADi virtual machine + SciPy; native: compiled C; ratio: reference / native")
+    print("interpreted: CasADi VM + SciPy; native: compiled C; ratio: reference / native")
     agree = res["open_loop_5s_ms"]["first_period_agreement_rad"]
     print(f"package and reference agree to {agree:.2g} rad over the first period")
     return 0
