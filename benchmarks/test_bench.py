@@ -43,7 +43,7 @@ def test_rhs_native(benchmark, setup):
     xi = ref.launch(4.3)
     p = reduced.parameter_values
     f, pc = FeedForward(reduced).torque_function()
-    sim = native_simulator(robot.dynamics, f, pc.size, reduced)
+    sim = native_simulator(robot.dynamics, f, reduced)
     n = 10_000
     benchmark.extra_info["calls_per_round"] = n
     benchmark(lambda: sim.rhs_loop(xi, n, pc=pc, pr=p))

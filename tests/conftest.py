@@ -12,6 +12,15 @@ def robot() -> Robot:
     return Robot()
 
 
+@pytest.fixture(scope="session")
+def reduced(robot: Robot):
+    """The thesis' VHC, ``Theta = varphi - 0.49 sin(2 varphi)``, on the default robot."""
+    from butterfly_robot.planning import ReducedDynamics
+    from butterfly_robot.planning.vhc import SineVHC
+
+    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
+
+
 def integrate_free(robot: Robot, x0, t_end: float, rtol: float = 1e-12):
     """Integrate the zero-torque model in the internal coordinates with DOP853."""
     from scipy.integrate import solve_ivp

@@ -10,6 +10,7 @@ from butterfly_robot.compiled import cache_dir, compile_function, compiler
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.planning import ReducedDynamics
 from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+from butterfly_robot.simulation.controllers import compiled_torque
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
@@ -44,28 +45,22 @@ def test_compiled_functions_equal_the_virtual_machine(robot):
             )
 
 
-class _WithoutTorqueFunction:
-    """The feed-forward controller without ``torque_function``: SciPy integrates."""
-
-    name = "feedforward"
-
-    def __init__(self, rd):
-        self._ff = FeedForward(rd)
-        self.torque_internal = self._ff.torque_internal
-        self.compiled_torque = self._ff.compiled_torque
-
-    def __call__(self, t, x):
-        return self._ff(t, x)
-
-
 def test_compiled_model_under_scipy_equals_interpreted(robot):
+    """With another SciPy method than DOP853, SciPy integrates the compiled model and
+    the compiled torque: the same steps and numbers as the interpreted run."""
     rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))
     x0 = on_constraint(rd, 0.0, 4.3)
-    ctrl = _WithoutTorqueFunction(rd)
     runs = [
-        simulate(robot, ctrl, x0, SimulationOptions(duration=2.0, compiled=c), reduced=rd)
+        simulate(
+            robot,
+            FeedForward(rd),
+            x0,
+            SimulationOptions(duration=2.0, method="RK45", compiled=c),
+            reduced=rd,
+        )
         for c in (False, True)
     ]
+    assert runs[1].metadata["solver"]["route"] == "scipy RK45 (compiled model)"
     np.testing.assert_allclose(runs[1].states, runs[0].states, rtol=1e-12, atol=1e-12)
     assert runs[1].rhs_evaluations == runs[0].rhs_evaluations
 
@@ -74,7 +69,7 @@ def test_compiled_stabilizing_controller(robot):
     stab = stabilizer_from_config(RobotConfig())
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
     x0[0] += 0.03
-    fast = stab.controller.compiled_torque()
+    fast = compiled_torque(stab.controller)
     xi = robot.dynamics.to_internal(x0)
     assert fast(0.0, xi) == pytest.approx(stab.controller.torque_internal(0.0, xi), rel=1e-12)
 

@@ -7,10 +7,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from butterfly_robot import RobotConfig, SineVHC
+from butterfly_robot import RobotConfig
 from butterfly_robot.compiled import compiler
 from butterfly_robot.control import stabilizer_from_config
-from butterfly_robot.planning import ReducedDynamics
 from butterfly_robot.simulation import (
     FeedForward,
     SimulationOptions,
@@ -31,11 +30,6 @@ def stab():
     return stabilizer_from_config(RobotConfig())
 
 
-@pytest.fixture(scope="module")
-def reduced(robot):
-    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
-
-
 def _pair(robot, controller, x0, reduced, **kw):
     return [
         simulate(
@@ -53,7 +47,7 @@ def test_compiled_series_equal_the_virtual_machine(robot, stab):
     """Torque, forces, energy and VHC error from the library equal CasADi's to 1e-12."""
     f, pc = stab.controller.torque_function()
     rd = stab.reduced
-    sim = native_simulator(robot.dynamics, f, pc.size, rd)
+    sim = native_simulator(robot.dynamics, f, rd)
     rng = np.random.default_rng(8)
     xi = rng.normal(scale=[0.3, 1.0, 1.0, 4.0], size=(40, 4))
     got = sim.series(xi, pc=pc, pr=rd.parameter_values)
@@ -152,7 +146,7 @@ def test_non_finite_state_ends_the_run_as_failed(robot, reduced):
 def test_progress_can_abort_and_free_rolling_conserves_energy(robot):
     """The progress callback runs from C and can stop the run; with u = 0 energy stays."""
     f, p = ZeroTorque().torque_function()
-    sim = native_simulator(robot.dynamics, f, p.size, None)
+    sim = native_simulator(robot.dynamics, f, None)
     xi0 = robot.dynamics.to_internal(np.array([0.0, 0.0, 0.0, 8.0]))
     seen = []
     out = sim.integrate(
@@ -167,11 +161,11 @@ def test_progress_can_abort_and_free_rolling_conserves_energy(robot):
 def test_native_library_reloads_without_a_compiler(robot, reduced, tmp_path, monkeypatch):
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
-    f, p = FeedForward(reduced).torque_function()
-    first = native_simulator(robot.dynamics, f, p.size, reduced)
+    f, _ = FeedForward(reduced).torque_function()
+    first = native_simulator(robot.dynamics, f, reduced)
     monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
     monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
-    again = native_simulator(robot.dynamics, f, p.size, reduced)
+    again = native_simulator(robot.dynamics, f, reduced)
     assert again is not first and again.path == first.path
 
 

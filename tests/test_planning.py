@@ -32,11 +32,6 @@ from butterfly_robot.planning import (
 )
 
 
-@pytest.fixture(scope="module")
-def reduced(robot):
-    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
-
-
 def classify_at_symmetric_points(rd):
     """Kinds of the equilibria lying exactly at n pi and at odd multiples of pi/2."""
     eqs = find_equilibria(rd)

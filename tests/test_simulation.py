@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from butterfly_robot import Circle, Robot, RobotParameters, SineVHC
+from butterfly_robot import Circle, Robot, RobotParameters
 from butterfly_robot.cli.main import main
-from butterfly_robot.planning import ReducedDynamics, nominal_orbit
+from butterfly_robot.planning import nominal_orbit
 from butterfly_robot.simulation import (
     FeedForward,
     SimulationOptions,
@@ -25,11 +25,6 @@ from butterfly_robot.simulation import (
 @pytest.fixture(scope="module")
 def circle_robot():
     return Robot(RobotParameters(shape=Circle(0.1)))
-
-
-@pytest.fixture(scope="module")
-def reduced(robot):
-    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
 
 
 def test_ball_oscillates_under_circle_without_contact_check(circle_robot):

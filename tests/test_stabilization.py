@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from butterfly_robot import ConvergenceError, RobotConfig, SineVHC
+from butterfly_robot import ConvergenceError, RobotConfig
 from butterfly_robot.control import (
     EKFSettings,
     LatencyEKF,
@@ -19,14 +19,8 @@ from butterfly_robot.control import (
     rk4_step_function,
     solve_periodic_riccati,
 )
-from butterfly_robot.planning import ReducedDynamics
 from butterfly_robot.simulation import SimulationOptions, on_constraint, simulate
 from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
-
-
-@pytest.fixture(scope="module")
-def reduced(robot):
-    return ReducedDynamics(robot.dynamics, SineVHC(0.49))
 
 
 @pytest.fixture(scope="module")

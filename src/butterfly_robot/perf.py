@@ -7,6 +7,7 @@ repeated runs in the same process; ratios are ``reference / package``.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import os
 import platform
@@ -67,10 +68,9 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def _stabilized_setup() -> tuple[Any, FloatArray]:
-    from butterfly_robot.config import RobotConfig
     from butterfly_robot.simulation import on_constraint
 
-    stab = _cached_stabilizer(RobotConfig())
+    stab = _default_stabilizer()
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
     x0[0] += 0.02
     return stab, x0
@@ -84,16 +84,13 @@ def _stabilized_run(duration: float, compiled: bool) -> Any:
     return simulate(stab.robot, stab.controller, x0, opts, reduced=stab.reduced)
 
 
-# One design per process: the measurements time runs, not the Riccati design.
-_STAB: dict[str, Any] = {}
-
-
-def _cached_stabilizer(cfg: Any) -> Any:
+@functools.cache
+def _default_stabilizer() -> Any:
+    # One design per process: the measurements time runs, not the Riccati design.
+    from butterfly_robot.config import RobotConfig
     from butterfly_robot.control import stabilizer_from_config
 
-    if "s" not in _STAB:
-        _STAB["s"] = stabilizer_from_config(cfg)
-    return _STAB["s"]
+    return stabilizer_from_config(RobotConfig())
 
 
 def run_bench(
@@ -129,7 +126,7 @@ def run_bench(
     p = reduced.parameter_values
     f_ff, f_rhs = reduced.f_feedforward, robot.dynamics.f_xi_dot
     ff = FeedForward(reduced)
-    native = native_simulator(robot.dynamics, *_torque(ff), reduced)
+    native = native_simulator(robot.dynamics, ff.torque_function()[0], reduced)
 
     def pkg_rhs() -> None:
         for _ in range(1000):
@@ -276,11 +273,6 @@ def _startup(repeats: int) -> dict[str, float]:
         "import_simulation": statistics.median(f[0] for f in first),
         "first_5s_run_with_model_build": statistics.median(f[1] for f in first),
     }
-
-
-def _torque(controller: Any) -> tuple[Any, int]:
-    f, pc = controller.torque_function()
-    return f, int(np.size(pc))
 
 
 def _reference_stabilized(

@@ -178,14 +178,6 @@ class TransverseController:
     def torque_internal(self, t: float, xi: FloatArray) -> float:
         return float(self.f_u(xi, self.reduced.parameter_values)[0])
 
-    def compiled_torque(self) -> Any:
-        """``torque_internal`` backed by compiled C (see :mod:`butterfly_robot.compiled`)."""
-        from butterfly_robot.compiled import compile_function
-
-        fn = compile_function(self.f_u)
-        p = self.reduced.parameter_values
-        return lambda t, xi: float(fn.first(xi, p)[0])
-
     def torque_function(self) -> tuple[ca.Function, FloatArray]:
         """``(f, p)`` with ``u = f(xi, p)`` (for the native simulator)."""
         return self._f_torque, self.reduced.parameter_values

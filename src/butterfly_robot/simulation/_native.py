@@ -83,10 +83,10 @@ def _coefficients_header() -> bytes:
 
 
 def _model_functions(
-    dynamics: Dynamics, torque: ca.Function, n_pc: int, reduced: ReducedDynamics | None
+    dynamics: Dynamics, torque: ca.Function, reduced: ReducedDynamics | None
 ) -> list[ca.Function]:
     xi = ca.MX.sym("xi", 4)
-    pc = ca.MX.sym("pc", n_pc)
+    pc = ca.MX.sym("pc", torque.nnz_in(1))
     pr = ca.MX.sym("pr", reduced.parameter_values.size if reduced is not None else 0)
     q = ca.MX.sym("q", 3)
     if torque.n_in() != 2 or torque.numel_out(0) != 1:
@@ -160,16 +160,16 @@ class NativeSimulator:
     """
 
     def __init__(
-        self, dynamics: Dynamics, torque: ca.Function, n_pc: int, reduced: ReducedDynamics | None
+        self, dynamics: Dynamics, torque: ca.Function, reduced: ReducedDynamics | None
     ) -> None:
-        functions = _model_functions(dynamics, torque, n_pc, reduced)
+        functions = _model_functions(dynamics, torque, reduced)
         sources = {
             "bfr_model.c": generate_c("bfr_model", functions),
             "dop853.c": _SOURCE.read_bytes(),
             "bfr_dop853_coefficients.h": _coefficients_header(),
         }
         self.path = build_library("bfr_native", sources)
-        self.n_pc = n_pc
+        self.n_pc = functions[0].nnz_in(1)
         self.n_pr = functions[0].nnz_in(2)
         lib = ctypes.CDLL(str(self.path))
         dp = ctypes.POINTER(ctypes.c_double)
@@ -314,21 +314,20 @@ MEMO_SIZE = 16
 
 
 def native_simulator(
-    dynamics: Dynamics, torque: ca.Function, n_pc: int, reduced: ReducedDynamics | None
+    dynamics: Dynamics, torque: ca.Function, reduced: ReducedDynamics | None
 ) -> NativeSimulator:
     """The native simulator of this model, controller function and VHC (memoized)."""
     key = (
         dynamics.f_xi_dot,
         dynamics.f_forces,
         torque,
-        n_pc,
         None if reduced is None else reduced.f_alpha,
         None if reduced is None else reduced.f_vhc_error,
     )
     for k, sim in _MEMO:
         if len(k) == len(key) and all(a is b for a, b in zip(k, key, strict=True)):
             return sim
-    sim = NativeSimulator(dynamics, torque, n_pc, reduced)
+    sim = NativeSimulator(dynamics, torque, reduced)
     _MEMO.append((key, sim))
     del _MEMO[:-MEMO_SIZE]
     return sim

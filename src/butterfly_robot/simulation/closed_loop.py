@@ -40,6 +40,7 @@ from butterfly_robot.control.controller import TransverseController
 from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
+from butterfly_robot.simulation.controllers import compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 from butterfly_robot.simulation.simulator import _params_dict
 
@@ -276,7 +277,7 @@ def simulate_closed_loop(
     compiled = use_compiled(opts.compiled)
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     if compiled:
-        torque = controller.compiled_torque()
+        torque = compiled_torque(controller)
         # A mismatched plant is a new model in each run: compiled, but not kept on disk.
         plant_step = compile_function(plant_step, persistent=plant is robot)
         f_out = compile_function(f_out, persistent=plant is robot)

@@ -13,6 +13,8 @@ runs the whole loop in compiled C.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import cache
 from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
@@ -21,7 +23,7 @@ from numpy.typing import NDArray
 
 from butterfly_robot.planning.reduced import ReducedDynamics
 
-__all__ = ["Controller", "FeedForward", "ZeroTorque"]
+__all__ = ["Controller", "FeedForward", "ZeroTorque", "compiled_torque"]
 
 
 @runtime_checkable
@@ -44,14 +46,10 @@ class ZeroTorque:
     def torque_internal(self, t: float, xi: NDArray[np.float64]) -> float:
         return 0.0
 
-    def compiled_torque(self) -> Any:
-        return self.torque_internal
-
     def torque_function(self) -> tuple[ca.Function, NDArray[np.float64]]:
         """``(f, p)`` with ``u = f(xi, p)``: the torque as a CasADi function (for the
         native simulator)."""
-        xi, p = ca.SX.sym("xi", 4), ca.SX.sym("p", 1)
-        return ca.Function("u_zero", [xi, p], [ca.SX.zeros(1, 1)]), np.zeros(1)
+        return _zero_torque_function(), np.zeros(1)
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name}
@@ -77,17 +75,26 @@ class FeedForward:
         xi = self.reduced.dynamics.to_internal(np.asarray(x, dtype=float))
         return self.torque_internal(t, xi)
 
-    def compiled_torque(self) -> Any:
-        """``torque_internal`` backed by compiled C (see :mod:`butterfly_robot.compiled`)."""
-        from butterfly_robot.compiled import compile_function
-
-        fn = compile_function(self.reduced.f_feedforward)
-        p = self.reduced.parameter_values
-        return lambda t, xi: float(fn.first(xi, p)[0])
-
     def torque_function(self) -> tuple[ca.Function, NDArray[np.float64]]:
         """``(f, p)`` with ``u = f(xi, p)`` (for the native simulator)."""
         return self.reduced.f_feedforward, self.reduced.parameter_values
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "vhc": self.reduced.vhc.to_config()}
+
+
+@cache
+def _zero_torque_function() -> ca.Function:
+    # One function object per process: the native simulator keeps its library per object.
+    xi, p = ca.SX.sym("xi", 4), ca.SX.sym("p", 1)
+    return ca.Function("u_zero", [xi, p], [ca.SX.zeros(1, 1)])
+
+
+def compiled_torque(controller: Any) -> Callable[[float, NDArray[np.float64]], float]:
+    """``controller.torque_internal(t, xi)`` as compiled C, built from the controller's
+    ``torque_function()`` (see :mod:`butterfly_robot.compiled`)."""
+    from butterfly_robot.compiled import compile_function
+
+    f, p = controller.torque_function()
+    fn = compile_function(f)
+    return lambda t, xi: float(fn.first(xi, p)[0])

@@ -349,10 +349,8 @@ int bfr_integrate(const double *pc, const double *pr, const double *q, const int
         }
         if (!accepted) break;
         steps++;
-        double t_old = t, y_old[N], f_old[N];
+        double t_old = t, y_old[N];
         memcpy(y_old, y, sizeof y);
-        memcpy(f_old, f, sizeof f);
-        (void)f_old;
         t = t_new;
         memcpy(y, y_new, sizeof y);
         memcpy(f, f_new, sizeof f);

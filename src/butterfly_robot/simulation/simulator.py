@@ -32,7 +32,7 @@ from butterfly_robot.compiled import use_compiled
 from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
-from butterfly_robot.simulation.controllers import Controller
+from butterfly_robot.simulation.controllers import Controller, compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 
 __all__ = ["SimulationOptions", "on_constraint", "simulate", "simulate_reduced"]
@@ -154,9 +154,8 @@ class _Model:
 def _torque_fn(
     controller: Controller, model: _Model, compiled: bool = False
 ) -> Callable[[float, FloatArray], float]:
-    if compiled and callable(getattr(controller, "compiled_torque", None)):
-        fast: Callable[[float, FloatArray], float] = controller.compiled_torque()  # type: ignore[attr-defined]
-        return fast
+    if compiled and callable(getattr(controller, "torque_function", None)):
+        return compiled_torque(controller)
     internal = getattr(controller, "torque_internal", None)
     if callable(internal):
         return lambda t, xi: float(internal(t, xi))
@@ -237,35 +236,28 @@ def simulate(
         fn, fs = model.forces(xi, torque(t, xi))
         return fn, fs
 
-    events: list[Callable[[float, FloatArray], float]] = []
-    kinds: list[str] = []
+    mu = opts.mu if opts.mu is not None else 0.0
+    lim = opts.torque_limit if opts.torque_limit is not None else math.inf
 
-    def add(kind: str, fn: Callable[[float, FloatArray], float], terminal: bool) -> None:
+    def slip(t: float, xi: FloatArray) -> float:
+        fn, fs = forces(t, xi)
+        return mu * fn - abs(fs)
+
+    functions: dict[str, Callable[[float, FloatArray], float]] = {
+        "contact_lost": lambda t, xi: forces(t, xi)[0],
+        "slipped": slip,
+        "torque_limit": lambda t, xi: lim - abs(torque(t, xi)),
+        "singular": lambda t, xi: model.alpha(xi[1]),
+        "vhc_error_0p1_rad": lambda t, xi: VHC_ERROR_FLAG**2 - model.vhc_error(xi) ** 2,
+    }
+    watched = _events(opts, reduced)
+    kinds = list(watched)
+    events = []
+    for kind, terminal in watched.items():
+        fn = functions[kind]
         fn.terminal = terminal  # type: ignore[attr-defined]
         fn.direction = -1  # type: ignore[attr-defined]
         events.append(fn)
-        kinds.append(kind)
-
-    if opts.check_contact:
-        add("contact_lost", lambda t, xi: forces(t, xi)[0], True)
-    if opts.mu is not None:
-        mu = opts.mu
-
-        def slip(t: float, xi: FloatArray) -> float:
-            fn, fs = forces(t, xi)
-            return mu * fn - abs(fs)
-
-        add("slipped", slip, True)
-    if opts.torque_limit is not None:
-        lim = opts.torque_limit
-        add("torque_limit", lambda t, xi: lim - abs(torque(t, xi)), True)
-    if reduced is not None:
-        add("singular", lambda t, xi: model.alpha(xi[1]), True)
-        add(
-            "vhc_error_0p1_rad",
-            lambda t, xi: VHC_ERROR_FLAG**2 - model.vhc_error(xi) ** 2,
-            False,
-        )
 
     t_eval = np.append(np.arange(0.0, opts.duration, opts.sample_dt), opts.duration)
     start = time.perf_counter()
@@ -327,6 +319,21 @@ def _launch(x0: FloatArray, launch: tuple[float, float] | None) -> tuple[float, 
     return launch if launch is not None else (float(x0[1]), float(x0[3]))
 
 
+def _events(opts: SimulationOptions, reduced: ReducedDynamics | None) -> dict[str, bool]:
+    """The events a run watches for, each with whether it ends the run (both routes)."""
+    events: dict[str, bool] = {}
+    if opts.check_contact:
+        events["contact_lost"] = True
+    if opts.mu is not None:
+        events["slipped"] = True
+    if opts.torque_limit is not None:
+        events["torque_limit"] = True
+    if reduced is not None:
+        events["singular"] = True
+        events["vhc_error_0p1_rad"] = False
+    return events
+
+
 def _terminal_message(event: Event, opts: SimulationOptions) -> str:
     return {
         "contact_lost": "the ball left the frame (F_n reached 0)",
@@ -359,7 +366,7 @@ def _simulate_native(
     from butterfly_robot.simulation._native import native_simulator
 
     f_u, pc = controller.torque_function()  # type: ignore[attr-defined]
-    sim = native_simulator(robot.dynamics, f_u, int(np.size(pc)), reduced)
+    sim = native_simulator(robot.dynamics, f_u, reduced)
     pr = reduced.parameter_values if reduced is not None else None
     xi0 = robot.dynamics.to_internal(x0)
     start = time.perf_counter()
@@ -374,16 +381,6 @@ def _simulate_native(
         ts, xis = np.zeros(1), xi0[None, :]
         found.append(Event(status, 0.0, tuple(float(v) for v in x0)))
     else:
-        events: dict[str, bool] = {}
-        if opts.check_contact:
-            events["contact_lost"] = True
-        if opts.mu is not None:
-            events["slipped"] = True
-        if opts.torque_limit is not None:
-            events["torque_limit"] = True
-        if reduced is not None:
-            events["singular"] = True
-            events["vhc_error_0p1_rad"] = False
         last = [start]
 
         def progress(t: float) -> bool:
@@ -402,7 +399,7 @@ def _simulate_native(
             pr=pr,
             rtol=opts.rtol,
             atol=opts.atol,
-            events=events,
+            events=_events(opts, reduced),
             mu=opts.mu if opts.mu is not None else 0.0,
             torque_limit=opts.torque_limit if opts.torque_limit is not None else math.inf,
             vhc_error_flag=VHC_ERROR_FLAG,
