@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from butterfly_robot import (
@@ -55,19 +56,34 @@ def test_thin_shell_inertia_when_not_given(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[ball]\nmass = -1.0\n", r"`ball.mass` must be finite and > 0 \(kg\), got -1.0"),
-        ("[ball]\nmass = nan\n", r"`ball.mass` must be finite"),
-        ('[ball]\nmass = "heavy"\n', r"`ball.mass` must be a number"),
+        ("[ball]\nmass = -1.0\n", r"`ball.mass` must be a finite number > 0 \(kg\), got -1.0"),
+        ("[ball]\nmass = nan\n", r"`ball.mass` must be a finite number"),
+        ('[ball]\nmass = "heavy"\n', r"`ball.mass` must be a finite number .* of type str"),
+        ("[ball]\nmass = true\n", r"`ball.mass` must be a finite number .* of type bool"),
         ("[ball]\nradius = 0.01\n", r"`ball.radius` = 0.01 m must be larger than `ball.half_gap`"),
+        # 1800 times the thin shell, the largest inertia a ball of that mass and size has.
+        ("[ball]\ninertia = 1e-3\n", r"`ball.inertia` = 0.001 kg m\^2 is 1.83e\+03 times 2/3 m"),
         ("[ball]\ncolour = 1\n", r"unknown key `ball.colour`"),
         ("[motor]\nlimit = 1\n", r"unknown table `\[motor\]`"),
+        ("mass = 1\n", r"`mass` is not in a table: .* write it under \[ball\]"),
+        ("ball = 1\n", r"`ball` must be a table \(\[ball\]\), got 1"),
         ("[frame]\nb = 0.2\n", r"`frame.b` = 0.2 must be smaller than `frame.a` = 0.1095"),
+        ("[frame]\nb = false\n", r"`frame.b` must be a finite number >= 0 \(m\), got False"),
         ('[frame]\nshape = "square"\n', r"`frame.shape` = 'square' is not known"),
         ('[frame]\nshape = "circle"\na = 0.1\n', r"`frame.a` is not a key of shape 'circle'"),
-        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be finite and > 0"),
-        ("[environment]\ngravity = inf\n", r"`environment.gravity` must be finite"),
+        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be a finite number > 0"),
+        ("[environment]\ngravity = inf\n", r"`environment.gravity` must be a finite number"),
         ('[vhc]\nfamily = "poly"\n', r"`vhc.family` = 'poly' is not known"),
         ("[launch]\nvarphi_dot = true\n", r"`launch.varphi_dot` must be a finite number"),
+        ("[launch]\nvarphi_dot = 0.0\n", r"`launch.varphi_dot` must not be 0"),
+        ("[launch]\nvarphi = 1e20\n", r"`launch.varphi` must be a finite number >= -6.28319"),
+        ("[control]\nr = 1e-8\n", r"`control.r` must be a finite number >= 1e-06"),
+        ("[control]\nq = [1e8, 1, 1]\n", r"`control.q\[0\]` must be a finite number >= 0 and"),
+        ("[control]\nq = [true, 1, 1]\n", r"`control.q\[0\]` must be a finite number"),
+        ("[control]\nq = [0, 1, 1]\n", r"`control.q\[0\]` .* must be > 0"),
+        ("[loop]\nseed = 1.5\n", r"`loop.seed` must be a whole number >= 0, got 1.5"),
+        ("[loop]\nencoder_counts = 4.5\n", r"`loop.encoder_counts` must be a whole number"),
+        ("[loop]\ncamera_rate_hz = true\n", r"`loop.camera_rate_hz` must be a finite number"),
         ("[ball\n", r"is not valid TOML"),
     ],
 )
@@ -87,6 +103,23 @@ def test_frame_that_cannot_carry_the_ball(tmp_path):
         Robot(cfg.params)
 
 
-def test_config_error_is_value_error():
+def test_invalid_utf8_names_the_file_and_line(tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes(b"[ball]\n# masse \xe9\nmass = 0.003\n")
+    with pytest.raises(ConfigError, match=r"latin1.toml' is not UTF-8 text \(byte 15, line 2\)"):
+        load_config(p)
+
+
+def test_numpy_scalars_are_numbers():
+    """A value computed with NumPy is accepted as the float it stands for."""
+    cfg = RobotConfig.from_dict({"ball": {"mass": np.float32(0.003)}, "vhc": {"c": np.float64(0.3)}})
+    assert cfg.params.ball.mass == pytest.approx(0.003, rel=1e-7)
+    assert type(cfg.params.ball.mass) is float
+
+
+def test_config_error_is_value_error_and_names_no_internal_field():
     assert issubclass(ConfigError, ValueError)
-    assert isinstance(RobotConfig(), RobotConfig)
+    with pytest.raises(ValueError, match=r"`loop.camera_rate_hz`, --camera-rate"):
+        from butterfly_robot.simulation.closed_loop import loop_options
+
+        loop_options({"camera_rate_hz": -5.0})

@@ -214,7 +214,13 @@ def test_simulate_cli_json_and_out(tmp_path, capsys):
         "wall_time_s",
     ):
         assert key in data
-    assert sorted(p.name for p in out.iterdir()) == ["run.csv", "run.json", "run.npz"]
+    # The package's three files, and its manifest: the list of what it may replace later.
+    from butterfly_robot.io import MANIFEST
+
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [MANIFEST, "run.csv", "run.json", "run.npz"]
+    )
+    assert data["t_end_s"] == 1.0
     # An existing output folder is not overwritten without --force.
     assert main(["simulate", "--duration", "0.1", "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err

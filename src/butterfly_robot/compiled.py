@@ -10,6 +10,13 @@ Compiled libraries are cached on disk in ``$BUTTERFLY_ROBOT_CACHE``, else
 keyed by the package version and a hash of the generated source, which contains
 every model parameter as a constant. A second process loads the library without
 compiling. Libraries are written under a temporary name and renamed into place.
+
+The cache heals itself: beside each library lies its SHA-256 (``.so.sha256``), checked
+before the library is loaded. A library that is truncated, altered or has no checksum
+is rebuilt (and, with no compiler, not loaded). With ``compiled=None`` (the default)
+the package runs interpreted, with one warning, when the compiled route cannot work: no
+compiler, a compiler that fails, a cache folder that cannot be written.
+``compiled=True`` raises :class:`~butterfly_robot.errors.CompilerError` instead.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -27,14 +35,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._version import __version__
+from butterfly_robot.errors import CompilerError
 
 __all__ = [
     "CompiledFunction",
+    "CompiledRouteWarning",
     "build_library",
     "cache_dir",
+    "cache_location",
     "compile_function",
+    "compiled_unavailable",
     "compiler",
+    "fall_back_to_interpreted",
     "generate_c",
+    "load_library",
     "use_compiled",
 ]
 
@@ -44,22 +58,112 @@ FloatArray = NDArray[np.float64]
 CFLAGS = ("-O2", "-shared", "-fPIC")
 
 
-def cache_dir() -> Path:
-    """Folder of the compiled libraries (created on demand)."""
+class CompiledRouteWarning(RuntimeWarning):
+    """The compiled route is not available; the package runs interpreted (same numbers)."""
+
+
+def cache_location() -> Path:
+    """Where the compiled libraries of this version go (not created)."""
     env = os.environ.get("BUTTERFLY_ROBOT_CACHE")
     if env:
         base = Path(env)
     else:
         xdg = os.environ.get("XDG_CACHE_HOME")
         base = (Path(xdg) if xdg else Path.home() / ".cache") / "butterfly-robot"
-    path = base / __version__
-    path.mkdir(parents=True, exist_ok=True)
+    return base / __version__
+
+
+def cache_dir() -> Path:
+    """Folder of the compiled libraries (created on demand).
+
+    Raises
+    ------
+    CompilerError
+        The folder cannot be created (read-only, a file in its place, full disk).
+    """
+    path = cache_location()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CompilerError(
+            f"cannot create the cache folder {str(path)!r} ({exc.strerror or exc}); set "
+            "$BUTTERFLY_ROBOT_CACHE to a writable folder"
+        ) from exc
     return path
 
 
+def _probe() -> str | None:
+    """Why the compiled route cannot work here, or None if it can."""
+    cc = compiler()
+    if cc is None:
+        return "no C compiler found (set $CC or install gcc)"
+    try:
+        proc = subprocess.run([cc, "--version"], capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"the C compiler {cc!r} does not run ({exc})"
+    if proc.returncode != 0:
+        return f"the C compiler {cc!r} fails (`{cc} --version` exits with {proc.returncode})"
+    try:
+        folder = cache_dir()
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".probe.")
+        os.close(fd)
+        os.unlink(name)
+    except (CompilerError, OSError) as exc:
+        return f"the cache folder {str(cache_location())!r} cannot be written ({exc})"
+    return None
+
+
+# The probe runs one process (`cc --version`); its answer holds for the process.
+_PROBE: dict[str, str | None] = {}
+
+
+def compiled_unavailable() -> str | None:
+    """Why the compiled route cannot be used in this process (memoized), or None."""
+    key = f"{os.environ.get('CC')}|{cache_location()}|{compiler()}"
+    if key not in _PROBE:
+        _PROBE[key] = _probe()
+    return _PROBE[key]
+
+
+_WARNED: set[str] = set()
+
+
 def use_compiled(compiled: bool | None) -> bool:
-    """Resolve a ``compiled`` option: ``None`` (auto) means "if a C compiler is found"."""
-    return compiler() is not None if compiled is None else bool(compiled)
+    """Resolve a ``compiled`` option.
+
+    ``None`` (auto): compiled if the compiled route works here; otherwise interpreted,
+    with one :class:`CompiledRouteWarning` per process and reason. ``True``: compiled,
+    or :class:`~butterfly_robot.errors.CompilerError` saying why not. ``False``:
+    interpreted.
+    """
+    if compiled is False:
+        return False
+    if compiled is not None and compiled is not True:
+        raise ValueError(f"`compiled` must be True, False or None, got {compiled!r}")
+    why = compiled_unavailable()
+    if why is None:
+        return True
+    if compiled:
+        raise CompilerError(f"the compiled route was asked for, but {why}; run without --compiled")
+    if why not in _WARNED and compiler() is not None:
+        # No compiler at all is an ordinary set-up; a broken one deserves a word.
+        _WARNED.add(why)
+        warnings.warn(
+            f"running interpreted (same numbers, slower): {why}",
+            CompiledRouteWarning,
+            stacklevel=2,
+        )
+    return False
+
+
+def fall_back_to_interpreted(exc: Exception) -> None:
+    """Warn once that a compiled build failed and the run goes on interpreted."""
+    why = str(exc).splitlines()[0]
+    if why not in _WARNED:
+        _WARNED.add(why)
+        warnings.warn(
+            f"running interpreted (same numbers, slower): {why}", CompiledRouteWarning, stacklevel=3
+        )
 
 
 def compiler() -> str | None:
@@ -81,28 +185,66 @@ def build_library(name: str, sources: dict[str, bytes], folder: Path | None = No
     for fname in sorted(sources):
         digest_src.update(fname.encode() + b"\0" + sources[fname] + b"\0")
     target = (folder or cache_dir()) / f"{name}_{digest_src.hexdigest()[:20]}.so"
-    if target.exists():
+    if _verified(target):
         return target
     cc = compiler()
     if cc is None:
-        raise RuntimeError(
-            "no C compiler found (set $CC or install gcc); the compiled model needs one"
+        state = "is damaged or unverified" if target.exists() else "is not built"
+        raise CompilerError(
+            f"the compiled library {str(target)!r} {state} and no C compiler was found "
+            "(set $CC or install gcc); the compiled model needs one"
         )
-    with tempfile.TemporaryDirectory() as tmp:
-        for fname, text in sources.items():
-            Path(tmp, fname).write_bytes(text)
-        c_files = [str(Path(tmp, f)) for f in sorted(sources) if f.endswith(".c")]
-        part = target.with_name(f".{target.name}.{os.getpid()}.part")
-        proc = subprocess.run(
-            [cc, *CFLAGS, "-I", tmp, "-o", str(part), *c_files, "-lm"],
-            capture_output=True,
-            text=True,
-        )
-        if proc.returncode != 0:
-            part.unlink(missing_ok=True)
-            raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
-        os.replace(part, target)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for fname, text in sources.items():
+                Path(tmp, fname).write_bytes(text)
+            c_files = [str(Path(tmp, f)) for f in sorted(sources) if f.endswith(".c")]
+            part = target.with_name(f".{target.name}.{os.getpid()}.part")
+            try:
+                proc = subprocess.run(
+                    [cc, *CFLAGS, "-I", tmp, "-o", str(part), *c_files, "-lm"],
+                    capture_output=True,
+                    text=True,
+                )
+            except OSError as exc:
+                raise CompilerError(f"the C compiler {cc!r} does not run: {exc}") from exc
+            if proc.returncode != 0:
+                part.unlink(missing_ok=True)
+                raise CompilerError(
+                    f"compiling {name} with {cc!r} failed (exit {proc.returncode}):\n"
+                    f"{proc.stderr[-2000:]}"
+                )
+            digest = _file_digest(part)
+            sums = target.with_name(f".{target.name}.{os.getpid()}.sha256.part")
+            sums.write_text(digest + "\n", encoding="ascii")
+            # Library first, then its checksum: a reader in between sees a mismatch and
+            # rebuilds, never a library with a checksum that vouches for another file.
+            os.replace(part, target)
+            os.replace(sums, _checksum_path(target))
+    except OSError as exc:
+        raise CompilerError(
+            f"cannot write the compiled library {str(target)!r} ({exc.strerror or exc}); set "
+            "$BUTTERFLY_ROBOT_CACHE to a writable folder"
+        ) from exc
     return target
+
+
+def _checksum_path(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _file_digest(path: Path) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _verified(library: Path) -> bool:
+    """True if ``library`` exists and matches the checksum written beside it."""
+    try:
+        expected = _checksum_path(library).read_text(encoding="ascii").strip()
+        return _file_digest(library) == expected
+    except (OSError, UnicodeDecodeError):
+        return False
 
 
 def generate_c(name: str, functions: list[ca.Function]) -> bytes:
@@ -112,6 +254,14 @@ def generate_c(name: str, functions: list[ca.Function]) -> bytes:
         for fn in functions:
             cg.add(fn)
         return Path(cg.generate(tmp + os.sep)).read_bytes()
+
+
+def load_library(path: Path) -> ctypes.CDLL:
+    """``ctypes.CDLL(path)``, with a failure to load named as such."""
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise CompilerError(f"cannot load the compiled library {str(path)!r}: {exc}") from exc
 
 
 def _build(fn: ca.Function, folder: Path | None = None) -> Path:
@@ -135,12 +285,12 @@ class CompiledFunction:
         self.name = fn.name()
         if persistent:
             self.path = _build(fn)
-            self._lib = ctypes.CDLL(str(self.path))
+            self._lib = load_library(self.path)
         else:
             # A loaded library stays mapped after its file is gone: nothing is left on disk.
             with tempfile.TemporaryDirectory() as tmp:
                 self.path = _build(fn, Path(tmp))
-                self._lib = ctypes.CDLL(str(self.path))
+                self._lib = load_library(self.path)
         entry = getattr(self._lib, self.name)
         entry.restype = ctypes.c_int
         sizes = [ctypes.c_longlong() for _ in range(4)]

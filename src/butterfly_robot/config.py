@@ -23,8 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
+from butterfly_robot._checks import integer, real
 from butterfly_robot.errors import ConfigError
 from butterfly_robot.model.parameters import BallParameters, RobotParameters, thin_shell_inertia
 from butterfly_robot.model.shapes import shape_from_config
@@ -58,6 +60,21 @@ _TABLES: dict[str, tuple[str, ...]] = {
 }
 
 
+#: Largest |launch.varphi| (rad): one revolution each way; any other launch point is
+#: the same point modulo 2 pi, and a huge angle loses its digits (1e20 rad has none).
+LAUNCH_VARPHI_MAX = 2 * math.pi
+#: Largest |launch.varphi_dot| (rad/s), about 32 revolutions per second.
+LAUNCH_SPEED_MAX = 200.0
+#: Bounds of the controller weights: the periodic Riccati equation of ratios q/r beyond
+#: these is too stiff to integrate in reasonable time (and such gains saturate the motor).
+WEIGHT_RATIO_MAX = 1e6
+R_MIN, R_MAX = 1e-6, 1e6
+
+
+#: ``[loop]`` keys that are whole numbers.
+_LOOP_INTEGERS = ("encoder_counts", "seed")
+
+
 @dataclass(frozen=True)
 class LaunchState:
     """Launch of the ball on the constraint: ``varphi`` (rad) and ``varphi_dot`` (rad/s)."""
@@ -66,10 +83,18 @@ class LaunchState:
     varphi_dot: float = 4.3
 
     def __post_init__(self) -> None:
-        for key in ("varphi", "varphi_dot"):
-            v = getattr(self, key)
-            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-                raise ConfigError(f"`launch.{key}` must be a finite number, got {v!r}")
+        v = real("launch.varphi", self.varphi, "rad", lo=-LAUNCH_VARPHI_MAX, hi=LAUNCH_VARPHI_MAX)
+        object.__setattr__(self, "varphi", v)
+        w = real(
+            "launch.varphi_dot",
+            self.varphi_dot,
+            "rad/s",
+            lo=-LAUNCH_SPEED_MAX,
+            hi=LAUNCH_SPEED_MAX,
+        )
+        if w == 0.0:
+            raise ConfigError("`launch.varphi_dot` must not be 0: a ball at rest does not roll")
+        object.__setattr__(self, "varphi_dot", w)
 
 
 @dataclass(frozen=True)
@@ -80,16 +105,22 @@ class ControlSettings:
     r: float = 1.0
 
     def __post_init__(self) -> None:
+        r = real("control.r", self.r, lo=R_MIN, hi=R_MAX)
+        object.__setattr__(self, "r", r)
         q = self.q
+        if isinstance(q, np.ndarray):
+            q = q.tolist()
         if not isinstance(q, list | tuple) or len(q) != 3:
             raise ConfigError(f"`control.q` must be a list of 3 numbers >= 0, got {q!r}")
-        for i, v in enumerate(q):
-            if not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"`control.q[{i}]` must be a finite number >= 0, got {v!r}")
-        object.__setattr__(self, "q", tuple(float(v) for v in q))
-        r = self.r
-        if not isinstance(r, int | float) or not math.isfinite(r) or r <= 0:
-            raise ConfigError(f"`control.r` must be a finite number > 0, got {r!r}")
+        qs = tuple(
+            real(f"control.q[{i}]", v, lo=0.0, hi=WEIGHT_RATIO_MAX * r) for i, v in enumerate(q)
+        )
+        if qs[0] == 0.0:
+            raise ConfigError(
+                "`control.q[0]` (the weight on y = theta - Theta(varphi)) must be > 0, "
+                "otherwise the constraint itself is not stabilized"
+            )
+        object.__setattr__(self, "q", qs)
 
 
 @dataclass(frozen=True)
@@ -121,12 +152,18 @@ class RobotConfig:
         if not isinstance(data, dict):
             raise ConfigError("the configuration must be a table of tables")
         for table, value in data.items():
+            if not isinstance(value, dict):
+                if table in _TABLES:
+                    raise ConfigError(f"`{table}` must be a table ([{table}]), got {value!r}")
+                home = [t for t, keys in _TABLES.items() if table in keys]
+                where = f"under [{home[0]}]" if home else f"in one of [{'], ['.join(_TABLES)}]"
+                raise ConfigError(
+                    f"`{table}` is not in a table: every key belongs in one; write it {where}"
+                )
             if table not in _TABLES:
                 raise ConfigError(
                     f"unknown table `[{table}]`; allowed tables: {', '.join(_TABLES)}"
                 )
-            if not isinstance(value, dict):
-                raise ConfigError(f"`{table}` must be a table, got {value!r}")
             for key in value:
                 if key not in _TABLES[table]:
                     raise ConfigError(
@@ -141,8 +178,9 @@ class RobotConfig:
         from_shell = "inertia" not in b and ("mass" in b or "radius" in b)
         if from_shell:
             # Validate first so that a bad mass is reported as such, not as a bad inertia.
-            BallParameters(mass=mass, radius=radius, half_gap=b.get("half_gap", radius / 2))
-            b["inertia"] = thin_shell_inertia(float(mass), float(radius))
+            mass = real("ball.mass", mass, "kg", lo=0.0, lo_open=True)
+            radius = real("ball.radius", radius, "m", lo=0.0, lo_open=True)
+            b["inertia"] = thin_shell_inertia(mass, radius)
             notes.append(
                 f"ball inertia computed as a thin shell: 2/3 m R_b^2 = {b['inertia']:.4g} kg m^2"
             )
@@ -162,8 +200,10 @@ class RobotConfig:
         control = ControlSettings(**data.get("control", {}))
         loop = dict(data.get("loop", {}))
         for key, value in loop.items():
-            if not isinstance(value, int | float) or isinstance(value, bool):
-                raise ConfigError(f"`loop.{key}` must be a number, got {value!r}")
+            if key in _LOOP_INTEGERS:
+                loop[key] = integer(f"loop.{key}", value, lo=0)
+            else:
+                loop[key] = real(f"loop.{key}", value)
         return cls(
             params=params, vhc=vhc, launch=launch, control=control, loop=loop, notes=tuple(notes)
         )
@@ -194,6 +234,12 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        line = p.read_bytes()[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"configuration file {str(p)!r} is not UTF-8 text (byte {exc.start}, line {line}); "
+            "save it as UTF-8"
+        ) from exc
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -202,7 +248,13 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
 
 
 def save_config(config: RobotConfig, path: str | os.PathLike[str]) -> None:
-    """Write ``config`` as TOML (atomically: a temporary file renamed into place)."""
+    """Write ``config`` as TOML to the new file ``path`` (complete or not at all).
+
+    Raises
+    ------
+    OutputPathError
+        ``path`` exists (it is never overwritten) or its folder does not exist.
+    """
     from butterfly_robot.io import atomic_write_text
 
     atomic_write_text(Path(path), tomli_w.dumps(config.to_dict()))

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 __all__ = [
     "ButterflyError",
+    "CompilerError",
     "ConfigError",
     "ConvergenceError",
     "FrameGeometryError",
+    "OutputPathError",
     "VHCError",
 ]
 
@@ -30,6 +32,15 @@ class FrameGeometryError(ButterflyError, ValueError):
 
 class VHCError(ButterflyError, ValueError):
     """A virtual holonomic constraint is not admissible (e.g. not one-directional)."""
+
+
+class OutputPathError(ButterflyError, ValueError):
+    """An output path is refused: it exists and the package did not write it, it holds
+    the current or home folder, or its parent folder is missing (see ``docs/reliability.md``)."""
+
+
+class CompilerError(ButterflyError, RuntimeError):
+    """The compiled route was asked for (``compiled=True``) and cannot be built or loaded."""
 
 
 class ConvergenceError(ButterflyError, RuntimeError):

@@ -12,8 +12,12 @@ from butterfly_robot.errors import ConfigError
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
+    from butterfly_robot.io import check_new_file
     from butterfly_robot.planning import plan
 
+    for flag, path in (("--export-csv", args.export_csv), ("--export-json", args.export_json)):
+        if path:
+            check_new_file(path, flag)
     cfg = load_config(args.config)
     result = plan(cfg, points=args.points)
     if args.export_csv:
@@ -71,10 +75,13 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from butterfly_robot.config import load_config, save_config
+    from butterfly_robot.io import check_new_file
     from butterfly_robot.model import Robot
     from butterfly_robot.planning import plan
     from butterfly_robot.planning.design import DesignConstraints, design_vhc
 
+    if args.export:
+        check_new_file(args.export, "--export")
     cfg = load_config(args.config)
     cons = DesignConstraints(
         normal_force_margin=args.normal_force_margin,

@@ -28,14 +28,36 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
-    from butterfly_robot.config import load_config
+    from butterfly_robot.config import RobotConfig, load_config
+    from butterfly_robot.errors import ConfigError
+    from butterfly_robot.io import check_new_file
     from butterfly_robot.model import Robot
     from butterfly_robot.report import write_animation
     from butterfly_robot.simulation import SimulationResult
 
-    cfg = load_config(args.config)
+    check_new_file(args.out, "--out")
     run = SimulationResult.load(args.run)
-    out = write_animation(Robot(cfg.params), run, Path(args.out), label=Path(args.run).stem)
+    recorded = run.metadata.get("parameters")
+    own = None
+    if isinstance(recorded, dict):
+        try:
+            own = RobotConfig.from_dict(recorded).params
+        except ConfigError:
+            own = None  # a custom shape is recorded by name only
+    if args.config is not None:
+        params = load_config(args.config).params
+        if own is not None and own != params:
+            raise ConfigError(
+                f"the run {args.run!r} was made on another robot than --config {args.config!r} "
+                "describes; drop --config to draw the run's own robot"
+            )
+    elif own is not None:
+        params = own
+    else:
+        raise ConfigError(
+            f"the run {args.run!r} does not record a robot that can be rebuilt; pass --config"
+        )
+    out = write_animation(Robot(params), run, Path(args.out), label=Path(args.run).stem)
     print(f"wrote {out}")
     return 0
 
@@ -46,13 +68,25 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     p.add_argument("--config", metavar="FILE", help="TOML configuration (default: thesis)")
     p.add_argument("--out", metavar="DIR", default="report", help="report folder (default: report)")
     p.add_argument("--quick", action="store_true", help="short runs (under 30 s)")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier report in --out (only a folder the package wrote: "
+        "a folder with files of yours is refused)",
+    )
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("animate", help="animate a saved run as GIF, MP4 (ffmpeg) or HTML")
-    p.add_argument("--config", metavar="FILE", help="TOML configuration of the run's robot")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="TOML configuration of the run's robot (default: the one recorded in the run)",
+    )
     p.add_argument("--run", metavar="FILE", required=True, help="a run's .json or .npz file")
     p.add_argument(
-        "--out", metavar="FILE", required=True, help="robot.gif, robot.mp4 or robot.html"
+        "--out",
+        metavar="FILE",
+        required=True,
+        help="robot.gif, robot.mp4 or robot.html (a new file: never overwritten)",
     )
     p.set_defaults(func=_cmd_animate)

@@ -10,6 +10,8 @@ from typing import Any
 from butterfly_robot.cli._output import Progress, print_summary
 
 CONTROLLERS = ("none", "feedforward", "stabilizing")
+#: Integrator tolerance of ``simulate`` (rtol = atol).
+DEFAULT_RTOL = 1e-9
 
 
 _LOOP_FLAGS = {
@@ -37,7 +39,7 @@ def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
-    from butterfly_robot.io import check_output_dir, write_folder
+    from butterfly_robot.io import prepare_output_dir, write_folder
     from butterfly_robot.simulation import (
         FeedForward,
         SimulationOptions,
@@ -48,7 +50,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     if args.out:
-        check_output_dir(Path(args.out), force=args.force)
+        prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
     sampled = args.realistic or bool(overrides) or bool(cfg.loop)
@@ -74,6 +76,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if sampled:
         from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
 
+        # The sampled loop steps RK4 at the control rate and clamps the torque: the ideal
+        # loop's tolerance and end-the-run limit do not exist there.
+        if args.rtol is not None:
+            raise ValueError(
+                "--rtol sets the ideal loop's integrator; the realistic loop steps RK4 at "
+                "the control rate (set --control-rate)"
+            )
+        if args.torque_limit is not None:
+            raise ValueError(
+                "--torque-limit ends an ideal-loop run at the limit; the realistic loop "
+                "clamps the torque instead: use --saturation NM"
+            )
         opts = loop_options(
             cfg.loop,
             realistic=args.realistic,
@@ -81,14 +95,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             mu=args.mu,
             progress=progress,
             compiled=args.compiled,
+            check_contact=not args.no_contact_check,
             **overrides,
         )
         result = simulate_closed_loop(robot, controller, x0, opts)
     else:
         sim_opts = SimulationOptions(
             duration=args.duration,
-            rtol=args.rtol,
-            atol=args.rtol,
+            rtol=args.rtol if args.rtol is not None else DEFAULT_RTOL,
+            atol=args.rtol if args.rtol is not None else DEFAULT_RTOL,
             mu=args.mu,
             torque_limit=args.torque_limit,
             check_contact=not args.no_contact_check,
@@ -120,10 +135,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_stabilize(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.planning import nominal_orbit
 
-    stab = stabilizer_from_config(load_config(args.config))
-    print_summary(stab.design.summary(), args.json)
-    return 0 if stab.design.stable else 1
+    cfg = load_config(args.config)
+    stab = stabilizer_from_config(cfg)
+    orbit = nominal_orbit(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    summary = stab.design.summary()
+    on_frame = bool(orbit.summary()["stays_on_frame"])
+    summary["orbit_stays_on_frame"] = on_frame
+    summary["normal_force_min_N"] = float(orbit.normal_force.min())
+    # Floquet stability of an orbit the ball cannot follow is no design: say so.
+    summary["usable"] = bool(stab.design.stable and on_frame)
+    print_summary(summary, args.json)
+    if not on_frame and not args.json:
+        print(
+            "the orbit leaves the frame (F_n <= 0 on it): the ball cannot follow it, whatever "
+            "the feedback; change the VHC or the launch speed"
+        )
+    return 0 if summary["usable"] else 1
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
@@ -157,7 +186,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     common(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="feedforward")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds (default 5)")
-    p.add_argument("--rtol", type=float, default=1e-9, help="integrator tolerance (default 1e-9)")
+    p.add_argument(
+        "--rtol",
+        type=float,
+        default=None,
+        help=f"integrator tolerance of the ideal loop, rtol = atol (default {DEFAULT_RTOL:g})",
+    )
     p.add_argument("--mu", type=float, default=None, help="friction coefficient for the slip check")
     p.add_argument(
         "--torque-limit",
@@ -210,7 +244,11 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     g.add_argument("--sigma-acc", type=float, metavar="RAD_S2", help="observer model uncertainty")
     g.add_argument("--seed", type=int, help="seed of the camera noise")
     p.add_argument("--out", metavar="DIR", help="write run.csv, run.npz, run.json into DIR")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier output in --out (only a folder the package wrote)",
+    )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
     p.set_defaults(func=_cmd_simulate)
 

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
 from butterfly_robot.model.shapes import Butterfly, Shape
 
@@ -18,12 +19,12 @@ def thin_shell_inertia(mass: float, radius: float) -> float:
 
 
 def _check_positive(key: str, value: object, unit: str) -> float:
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        raise ConfigError(f"`{key}` must be a number ({unit}), got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ConfigError(f"`{key}` must be finite and > 0 ({unit}), got {value!r}")
-    return v
+    return real(key, value, unit, lo=0.0, lo_open=True)
+
+
+#: Relative slack on the thin-shell bound of the ball inertia (the thesis' table rounds
+#: J_b = 5.48e-7 up from 2/3 m R_b^2 = 5.4776e-7).
+INERTIA_SLACK = 0.01
 
 
 @dataclass(frozen=True)
@@ -51,14 +52,25 @@ class BallParameters:
     inertia_from_shell: bool = False
 
     def __post_init__(self) -> None:
-        _check_positive("ball.mass", self.mass, "kg")
-        _check_positive("ball.radius", self.radius, "m")
-        _check_positive("ball.half_gap", self.half_gap, "m")
-        _check_positive("ball.inertia", self.inertia, "kg m^2")
+        for key, unit in (
+            ("mass", "kg"),
+            ("radius", "m"),
+            ("half_gap", "m"),
+            ("inertia", "kg m^2"),
+        ):
+            object.__setattr__(self, key, _check_positive(f"ball.{key}", getattr(self, key), unit))
         if self.half_gap >= self.radius:
             raise ConfigError(
                 f"`ball.radius` = {self.radius!r} m must be larger than `ball.half_gap` = "
                 f"{self.half_gap!r} m, otherwise the ball falls through the plates"
+            )
+        shell = thin_shell_inertia(self.mass, self.radius)
+        if self.inertia > shell * (1 + INERTIA_SLACK):
+            raise ConfigError(
+                f"`ball.inertia` = {self.inertia!r} kg m^2 is {self.inertia / shell:.3g} times "
+                f"2/3 m R_b^2 = {shell:.4g} kg m^2, the inertia of a thin shell, which is the "
+                "largest a ball of this mass and radius can have; check its units "
+                "(kg m^2) or leave it out to use the thin shell"
             )
 
     @property
@@ -88,8 +100,12 @@ class RobotParameters:
     gravity: float = 9.81
 
     def __post_init__(self) -> None:
-        _check_positive("frame.inertia", self.frame_inertia, "kg m^2")
-        _check_positive("environment.gravity", self.gravity, "m s^-2")
+        object.__setattr__(
+            self, "frame_inertia", _check_positive("frame.inertia", self.frame_inertia, "kg m^2")
+        )
+        object.__setattr__(
+            self, "gravity", _check_positive("environment.gravity", self.gravity, "m s^-2")
+        )
         if not isinstance(self.ball, BallParameters):
             raise ConfigError(f"`ball` must be a BallParameters, got {type(self.ball).__name__}")
 

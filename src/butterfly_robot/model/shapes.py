@@ -17,6 +17,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
 
+from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
 
 __all__ = [
@@ -49,12 +50,12 @@ class Shape(Protocol):
 
 
 def _positive(key: str, value: float) -> float:
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        raise ConfigError(f"`{key}` must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ConfigError(f"`{key}` must be finite and > 0 (m), got {value!r}")
-    return value
+    return real(key, value, "m", lo=0.0, lo_open=True)
+
+
+def _store(obj: Any, name: str, value: Any) -> None:
+    # Frozen dataclasses keep the validated float, not the caller's type (np.float32, int).
+    object.__setattr__(obj, name, value)
 
 
 @dataclass(frozen=True)
@@ -72,9 +73,8 @@ class Butterfly:
     name: str = "butterfly"
 
     def __post_init__(self) -> None:
-        _positive("frame.a", self.a)
-        if not isinstance(self.b, int | float) or not math.isfinite(self.b) or self.b < 0:
-            raise ConfigError(f"`frame.b` must be finite and >= 0 (m), got {self.b!r}")
+        _store(self, "a", _positive("frame.a", self.a))
+        _store(self, "b", real("frame.b", self.b, "m", lo=0.0))
         if self.b >= self.a:
             raise ConfigError(
                 f"`frame.b` = {self.b!r} must be smaller than `frame.a` = {self.a!r}, "
@@ -96,7 +96,7 @@ class Circle:
     name: str = "circle"
 
     def __post_init__(self) -> None:
-        _positive("frame.radius", self.radius)
+        _store(self, "radius", _positive("frame.radius", self.radius))
 
     def delta(self, phi: Any) -> Any:
         return self.radius + 0 * phi
@@ -117,8 +117,8 @@ class Ellipse:
     name: str = "ellipse"
 
     def __post_init__(self) -> None:
-        _positive("frame.semi_axis_x", self.semi_axis_x)
-        _positive("frame.semi_axis_y", self.semi_axis_y)
+        _store(self, "semi_axis_x", _positive("frame.semi_axis_x", self.semi_axis_x))
+        _store(self, "semi_axis_y", _positive("frame.semi_axis_y", self.semi_axis_y))
 
     def delta(self, phi: Any) -> Any:
         return 1.0 / ca.sqrt(

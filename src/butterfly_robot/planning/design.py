@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from butterfly_robot._checks import integer, real
 from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.feasibility import (
@@ -59,6 +60,8 @@ LAUNCH_MARGINS = (0.1, 0.4, 0.9)
 COBYLA_STARTS = 2
 #: Penalty value of a constraint where no rolling orbit exists.
 NO_ORBIT = -1.0
+#: Fewest COBYLA iterations per start that can move off the start point.
+MIN_EVALUATIONS = 10
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,42 @@ class DesignConstraints:
     speed_margin: float = 1.0
     pattern: bool = True
     weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        def num(key: str, flag: str, **kw: Any) -> None:
+            v = getattr(self, key)
+            if v is not None:
+                label = f"`{key}` ({flag})"
+                object.__setattr__(self, key, real(key, v, error=ValueError, label=label, **kw))
+
+        num("normal_force_margin", "--normal-force-margin", lo=0.0)
+        num("mu_max", "--mu-max", lo=0.0, lo_open=True)
+        num("torque_limit", "--torque-limit", lo=0.0, lo_open=True)
+        num("alpha_margin", "--alpha-margin", lo=0.0)
+        num("period_min", "--period-min", lo=0.0, lo_open=True)
+        num("period_max", "--period-max", lo=0.0, lo_open=True)
+        num("speed_margin", "--speed-margin", lo=0.0)
+        if (
+            self.period_min is not None
+            and self.period_max is not None
+            and self.period_min >= self.period_max
+        ):
+            raise ValueError(
+                f"`period_min` = {self.period_min:g} s must be below `period_max` = "
+                f"{self.period_max:g} s"
+            )
+        if not isinstance(self.pattern, bool):
+            raise ValueError(f"`pattern` must be True or False, got {self.pattern!r}")
+        w = self.weights
+        if not isinstance(w, tuple | list) or len(w) != 3:
+            raise ValueError(f"`weights` (--weights) must be 3 numbers >= 0, got {w!r}")
+        ws = tuple(
+            real(f"weights[{i}]", x, lo=0.0, error=ValueError, label=f"`weights[{i}]` (--weights)")
+            for i, x in enumerate(w)
+        )
+        if sum(ws) == 0.0:
+            raise ValueError("`weights` (--weights) must not all be 0")
+        object.__setattr__(self, "weights", ws)
 
 
 @dataclass(frozen=True)
@@ -236,6 +275,16 @@ def design_vhc(
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
+    max_evaluations = integer(
+        "max_evaluations",
+        max_evaluations,
+        lo=MIN_EVALUATIONS,
+        error=ValueError,
+        label="`max_evaluations` (--max-evaluations)",
+    )
+    harmonics = integer(
+        "harmonics", harmonics, lo=1, hi=8, error=ValueError, label="`harmonics` (--harmonics)"
+    )
     cons = constraints if constraints is not None else DesignConstraints()
     p, custom, x0, build = _family(family, harmonics)
     if starts is None:

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq, minimize_scalar
 
+from butterfly_robot._checks import integer
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.model.shapes import Butterfly
 from butterfly_robot.planning.reduced import ReducedDynamics
@@ -330,6 +331,10 @@ class SineInterval:
         }
 
 
+#: Largest number of scan points of :func:`sine_admissible_interval`.
+SCAN_POINTS_MAX = 2001
+
+
 def sine_admissible_interval(
     dynamics: Dynamics,
     c_range: tuple[float, float] = (0.0, 0.6),
@@ -343,8 +348,8 @@ def sine_admissible_interval(
     lo, hi = (float(c) for c in c_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"`c_range` must be two finite numbers lo < hi, got {c_range!r}")
-    if points < 2:
-        raise ValueError(f"`points` must be >= 2, got {points}")
+    # Each point is one scan of the period (about 10 ms); the closed form gives the bound.
+    points = integer("points", points, lo=2, hi=SCAN_POINTS_MAX, error=ValueError)
     c_sym = ca.SX.sym("c")
     base = ReducedDynamics(
         dynamics, CustomVHC(lambda v: v - c_sym * ca.sin(2 * v), name="sine"), parameters=c_sym

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
+from butterfly_robot._checks import integer
 from butterfly_robot._version import __version__
 from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.io import atomic_write_json, atomic_write_text
@@ -179,6 +180,10 @@ def _reduced_solution(
     )
 
 
+#: Bounds of the number of orbit samples.
+POINTS_MIN, POINTS_MAX = 51, 1_000_001
+
+
 def nominal_orbit(
     reduced: ReducedDynamics, varphi0: float, varphi_dot0: float, points: int = 501
 ) -> NominalOrbit:
@@ -190,7 +195,9 @@ def nominal_orbit(
     varphi0, varphi_dot0 : float
         Launch (rad, rad/s); ``varphi_dot0 != 0``.
     points : int
-        Samples, uniform in time over ``[0, T]`` (both ends included).
+        Samples, uniform in time over ``[0, T]`` (both ends included), in
+        ``[POINTS_MIN, POINTS_MAX]``: peaks are taken over the samples, and fewer than 51
+        miss them by far.
 
     Raises
     ------
@@ -198,8 +205,7 @@ def nominal_orbit(
         The launch does not roll one way (the ball stops and turns back) or the
         integration fails.
     """
-    if points < 2:
-        raise ValueError(f"`points` must be >= 2, got {points}")
+    points = integer("points", points, lo=POINTS_MIN, hi=POINTS_MAX, error=ValueError)
     if varphi_dot0 == 0 or not math.isfinite(varphi_dot0):
         raise ValueError(f"`varphi_dot0` must be finite and non-zero, got {varphi_dot0!r}")
     sol = _reduced_solution(reduced, varphi0, varphi_dot0, MAX_PERIOD_S)

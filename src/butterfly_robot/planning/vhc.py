@@ -15,6 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError, VHCError
 
 __all__ = [
@@ -46,11 +47,7 @@ class VHC(Protocol):
 
 
 def _finite(key: str, value: object) -> float:
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        raise ConfigError(f"`{key}` must be a number, got {value!r}")
-    if not math.isfinite(float(value)):
-        raise ConfigError(f"`{key}` must be finite, got {value!r}")
-    return float(value)
+    return real(key, value)
 
 
 def _finite_tuple(key: str, values: object) -> tuple[float, ...]:

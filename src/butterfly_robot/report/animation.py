@@ -162,9 +162,15 @@ def write_animation(robot: Robot, run: SimulationResult, out: Path, label: str =
     ValueError
         Unknown suffix, or ``.mp4`` without ffmpeg.
     """
+    from butterfly_robot.io import check_new_file
+
     out = Path(out)
-    data = animation_data(robot, run, label)
     suffix = out.suffix.lower()
+    if suffix not in (".html", ".gif", ".mp4"):
+        raise ValueError(f"`--out` must end in .gif, .mp4 or .html, got {out.name!r}")
+    # Before the frames are drawn: an existing file is never replaced.
+    check_new_file(out, "animation file")
+    data = animation_data(robot, run, label)
     if suffix == ".html":
         page = f"<!doctype html><html><head><meta charset='utf-8'><title>{label}</title></head><body>{player_html([data])}</body></html>"
         atomic_write_text(out, page)
@@ -190,7 +196,7 @@ def write_animation(robot: Robot, run: SimulationResult, out: Path, label: str =
         with tempfile.TemporaryDirectory() as tmp:
             for i, f in enumerate(frames):
                 f.save(Path(tmp) / f"f{i:06d}.png")
-            part = out.with_name(f".{out.name}.part.mp4")
+            part = Path(tmp) / "out.mp4"
             subprocess.run(
                 [
                     ffmpeg,
@@ -207,7 +213,6 @@ def write_animation(robot: Robot, run: SimulationResult, out: Path, label: str =
                 ],
                 check=True,
             )
-            part.replace(out)
-    else:
-        raise ValueError(f"`--out` must end in .gif, .mp4 or .html, got {out.name!r}")
+            mp4 = part.read_bytes()
+            atomic_write(out, lambda fh: fh.write(mp4))
     return out

@@ -238,13 +238,14 @@ def reproduce(
 
     Raises
     ------
-    FileExistsError
-        ``out`` exists and is not empty and ``force`` is False (checked first).
+    OutputPathError
+        ``out`` cannot be written or replaced (see :func:`butterfly_robot.io.write_folder`);
+        checked before the study and again when the report is swapped in.
     """
-    from butterfly_robot.io import check_output_dir
+    from butterfly_robot.io import prepare_output_dir
 
     out = Path(out)
-    check_output_dir(out, force=force)
+    prepare_output_dir(out, force=force)
     start = time.perf_counter()
 
     def say(msg: str) -> None:

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from butterfly_robot.compiled import build_library, generate_c
+from butterfly_robot.compiled import build_library, generate_c, load_library
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.reduced import ReducedDynamics
 
@@ -171,7 +171,7 @@ class NativeSimulator:
         self.path = build_library("bfr_native", sources)
         self.n_pc = functions[0].nnz_in(1)
         self.n_pr = functions[0].nnz_in(2)
-        lib = ctypes.CDLL(str(self.path))
+        lib = load_library(self.path)
         dp = ctypes.POINTER(ctypes.c_double)
         lp = ctypes.POINTER(ctypes.c_long)
         ip = ctypes.POINTER(ctypes.c_int)

@@ -34,10 +34,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from butterfly_robot._checks import integer, real
 from butterfly_robot._version import __version__
-from butterfly_robot.compiled import compile_function, use_compiled
+from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
 from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.errors import CompilerError
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.simulation.controllers import compiled_torque
@@ -52,6 +54,10 @@ FloatArray = NDArray[np.float64]
 PLANT_SUBSTEPS = 4
 #: Smoothing velocity of the Coulomb friction model (rad/s).
 FRICTION_SMOOTHING = 1e-2
+#: Largest number of stored samples of one run (``duration / sample_dt``).
+MAX_SAMPLES = 1e6
+#: Largest |mismatch| of one plant parameter (a fraction).
+MISMATCH_MAX = 0.5
 
 
 @dataclass(frozen=True)
@@ -62,16 +68,38 @@ class Mismatch:
     frame_inertia: float = 0.0
     ball_radius: float = 0.0
 
+    def __post_init__(self) -> None:
+        for key in ("ball_mass", "frame_inertia", "ball_radius"):
+            v = real(
+                key,
+                getattr(self, key),
+                label=f"`loop.mismatch_{key}` (--mismatch)",
+                lo=-MISMATCH_MAX,
+                hi=MISMATCH_MAX,
+                lo_open=True,
+                hi_open=True,
+                error=ValueError,
+            )
+            object.__setattr__(self, key, v)
+
     def apply(self, robot: Robot) -> Robot:
         if self.ball_mass == self.frame_inertia == self.ball_radius == 0.0:
             return robot
-        return Robot(
-            robot.params.perturbed(
-                ball_mass=self.ball_mass,
-                frame_inertia=self.frame_inertia,
-                ball_radius=self.ball_radius,
+        try:
+            return Robot(
+                robot.params.perturbed(
+                    ball_mass=self.ball_mass,
+                    frame_inertia=self.frame_inertia,
+                    ball_radius=self.ball_radius,
+                )
             )
-        )
+        except ValueError as exc:
+            raise ValueError(
+                f"the mismatch (loop.mismatch_ball_mass = {self.ball_mass:g}, "
+                f"loop.mismatch_frame_inertia = {self.frame_inertia:g}, "
+                f"loop.mismatch_ball_radius = {self.ball_radius:g}) gives a plant the ball "
+                f"cannot roll on: {exc}; use a smaller mismatch"
+            ) from exc
 
 
 @dataclass(frozen=True)
@@ -104,6 +132,8 @@ class LoopOptions:
         Seed of the random generator (camera noise).
     progress : callable or None
         ``progress(t, duration)`` about every 0.5 s of wall time.
+    check_contact : bool
+        End the run when ``F_n <= 0`` (default True).
     compiled : bool or None
         Evaluate the plant, the sensors, the controller and the observer as compiled C;
         ``None`` (default): if a C compiler is found. The numbers are the same. A
@@ -126,6 +156,7 @@ class LoopOptions:
     seed: int = 0
     progress: Callable[[float, float], None] | None = None
     compiled: bool | None = None
+    check_contact: bool = True
 
     @classmethod
     def realistic(cls, **overrides: Any) -> LoopOptions:
@@ -145,29 +176,70 @@ class LoopOptions:
         return cls(**base)
 
     def __post_init__(self) -> None:
+        def name(key: str) -> str:
+            # The same setting has three spellings; the message gives all that exist.
+            spell = _SPELLINGS.get(key)
+            return f"`{key}` (`loop.{spell[0]}`, {spell[1]})" if spell else f"`{key}`"
+
+        def num(key: str, **kw: Any) -> float:
+            return real(key, getattr(self, key), error=ValueError, label=name(key), **kw)
+
         for key in ("duration", "control_rate", "sample_dt", "sigma_acc"):
-            v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"`{key}` must be a finite number > 0, got {v!r}")
+            object.__setattr__(self, key, num(key, lo=0.0, lo_open=True))
         for key in ("camera_latency", "camera_noise", "coulomb", "viscous"):
-            v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"`{key}` must be a finite number >= 0, got {v!r}")
-        if self.camera_rate is not None and not (0 < self.camera_rate <= self.control_rate):
+            object.__setattr__(self, key, num(key, lo=0.0))
+        if self.duration / self.sample_dt > MAX_SAMPLES:
             raise ValueError(
-                f"`camera_rate` must be in (0, control_rate = {self.control_rate}], "
-                f"got {self.camera_rate!r}"
+                f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
+                f"more than {MAX_SAMPLES:g}; shorten the run or raise `sample_dt`"
             )
-        if self.encoder_counts is not None and self.encoder_counts < 4:
-            raise ValueError(f"`encoder_counts` must be >= 4, got {self.encoder_counts!r}")
-        if self.torque_limit is not None and not self.torque_limit > 0:
-            raise ValueError(f"`torque_limit` must be > 0, got {self.torque_limit!r}")
+        if self.camera_rate is not None:
+            rate = num("camera_rate", lo=0.0, lo_open=True, hi=self.control_rate)
+            object.__setattr__(self, "camera_rate", rate)
+        if self.encoder_counts is not None:
+            counts = integer(
+                "encoder_counts",
+                self.encoder_counts,
+                lo=4,
+                error=ValueError,
+                label=name("encoder_counts"),
+            )
+            object.__setattr__(self, "encoder_counts", counts)
+        if self.torque_limit is not None:
+            object.__setattr__(self, "torque_limit", num("torque_limit", lo=0.0, lo_open=True))
+        if self.mu is not None:
+            mu = real("mu", self.mu, lo=0.0, error=ValueError, label="`mu` (--mu)")
+            object.__setattr__(self, "mu", mu)
+        seed = integer("seed", self.seed, lo=0, error=ValueError, label=name("seed"))
+        object.__setattr__(self, "seed", seed)
+        if not isinstance(self.mismatch, Mismatch):
+            raise ValueError(f"`mismatch` must be a Mismatch, got {self.mismatch!r}")
+        if not isinstance(self.check_contact, bool):
+            raise ValueError(f"`check_contact` must be True or False, got {self.check_contact!r}")
+        if self.progress is not None and not callable(self.progress):
+            raise ValueError(f"`progress` must be callable or None, got {self.progress!r}")
+        if self.compiled not in (None, True, False):
+            raise ValueError(f"`compiled` must be True, False or None, got {self.compiled!r}")
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("progress")
         return d
 
+
+#: :class:`LoopOptions` field -> (``[loop]`` key, CLI flag), for messages.
+_SPELLINGS = {
+    "control_rate": ("control_rate_hz", "--control-rate"),
+    "camera_rate": ("camera_rate_hz", "--camera-rate"),
+    "camera_latency": ("camera_latency_s", "--camera-latency"),
+    "camera_noise": ("camera_noise_m", "--camera-noise"),
+    "encoder_counts": ("encoder_counts", "--encoder-counts"),
+    "torque_limit": ("torque_limit_Nm", "--saturation"),
+    "coulomb": ("coulomb_friction_Nm", "--coulomb"),
+    "viscous": ("viscous_friction_Nms", "--viscous"),
+    "sigma_acc": ("observer_sigma_acc", "--sigma-acc"),
+    "seed": ("seed", "--seed"),
+}
 
 #: ``[loop]`` config keys (units in the names) -> :class:`LoopOptions` fields.
 LOOP_KEYS = {
@@ -202,7 +274,7 @@ def loop_options(
     mm = asdict(base.mismatch)
     for key, value in (table or {}).items():
         if key in LOOP_KEYS:
-            kw[LOOP_KEYS[key]] = int(value) if key in ("encoder_counts", "seed") else value
+            kw[LOOP_KEYS[key]] = value
         elif key in _MISMATCH_KEYS:
             mm[_MISMATCH_KEYS[key]] = float(value)
         else:
@@ -277,10 +349,18 @@ def simulate_closed_loop(
     compiled = use_compiled(opts.compiled)
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     if compiled:
-        torque = compiled_torque(controller)
-        # A mismatched plant is a new model in each run: compiled, but not kept on disk.
-        plant_step = compile_function(plant_step, persistent=plant is robot)
-        f_out = compile_function(f_out, persistent=plant is robot)
+        try:
+            c_torque = compiled_torque(controller)
+            # A mismatched plant is a new model in each run: compiled, but not kept on disk.
+            c_step = compile_function(plant_step, persistent=plant is robot)
+            c_out = compile_function(f_out, persistent=plant is robot)
+        except CompilerError as exc:
+            if opts.compiled is not None:
+                raise
+            fall_back_to_interpreted(exc)
+            compiled = False
+        else:
+            torque, plant_step, f_out = c_torque, c_step, c_out
     nominal = robot.dynamics
     xi = pd.to_internal(x0)
     n_steps = round(opts.duration * opts.control_rate)
@@ -322,7 +402,7 @@ def simulate_closed_loop(
         if k % every == 0 or k == n_steps:
             rec.add(t, xi, varphi, u, fn, fs, energy)
         if k > 0:
-            lost = fn <= 0
+            lost = opts.check_contact and fn <= 0
             slip = opts.mu is not None and abs(fs) > opts.mu * fn
             if lost or slip or not np.all(np.isfinite(xi)):
                 kind = "contact_lost" if lost else ("slipped" if slip else "failed")

@@ -182,17 +182,23 @@ class SimulationResult:
     def save(self, folder: str | os.PathLike[str], stem: str = "run") -> dict[str, Path]:
         """Write ``stem.csv``, ``stem.npz`` and ``stem.json`` (metadata) into ``folder``.
 
-        Each file is written under a temporary name and renamed when complete.
-        Returns the paths by kind.
+        ``folder`` must exist. Each file is written under a temporary name and moved
+        into place when complete; an existing file is never replaced
+        (:class:`~butterfly_robot.errors.OutputPathError`). Returns the paths by kind.
         """
+        from butterfly_robot.io import check_new_file
+
         out = Path(folder)
-        out.mkdir(parents=True, exist_ok=True)
+        if not out.is_dir():
+            out.mkdir()  # one level only: the parent must exist
         series = self._series()
         paths = {
             "csv": out / f"{stem}.csv",
             "npz": out / f"{stem}.npz",
             "json": out / f"{stem}.json",
         }
+        for p in paths.values():
+            check_new_file(p, "run file")
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(series)

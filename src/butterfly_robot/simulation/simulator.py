@@ -27,9 +27,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
+from butterfly_robot._checks import real
 from butterfly_robot._version import __version__
-from butterfly_robot.compiled import use_compiled
-from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.compiled import fall_back_to_interpreted, use_compiled
+from butterfly_robot.errors import CompilerError, ConvergenceError
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
 from butterfly_robot.simulation.controllers import Controller, compiled_torque
@@ -43,6 +44,13 @@ FloatArray = NDArray[np.float64]
 VHC_ERROR_FLAG = 0.1
 #: Seconds of wall time between two progress reports.
 PROGRESS_INTERVAL_S = 0.5
+#: Allowed integrator tolerances: below 1e-13 the steps reach rounding; above 1e-3 the
+#: run is not a solution of the model in any useful sense.
+RTOL_MIN, RTOL_MAX = 1e-13, 1e-3
+#: Largest number of stored samples of one run (``duration / sample_dt``).
+MAX_SAMPLES = 1e6
+#: The ``solve_ivp`` methods accepted (explicit ones suit this non-stiff model).
+METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
 
 @dataclass(frozen=True)
@@ -54,7 +62,7 @@ class SimulationOptions:
     duration : float
         Simulated time (s).
     rtol, atol : float
-        Integrator tolerances.
+        Integrator tolerances, in ``[1e-13, 1e-3]``.
     method : str
         A ``scipy.integrate.solve_ivp`` method (explicit ones suit this non-stiff model).
     sample_dt : float
@@ -89,16 +97,35 @@ class SimulationOptions:
     compiled: bool | None = None
 
     def __post_init__(self) -> None:
-        for key in ("duration", "rtol", "atol", "sample_dt"):
-            v = getattr(self, key)
-            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"`{key}` must be a finite number > 0, got {v!r}")
-        if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
-            raise ValueError(f"`mu` must be >= 0 or None, got {self.mu!r}")
-        if self.torque_limit is not None and not (
-            math.isfinite(self.torque_limit) and self.torque_limit > 0
-        ):
-            raise ValueError(f"`torque_limit` must be > 0 or None, got {self.torque_limit!r}")
+        def num(key: str, **kw: Any) -> float:
+            v = real(key, getattr(self, key), error=ValueError, **kw)
+            object.__setattr__(self, key, v)
+            return v
+
+        num("duration", lo=0.0, lo_open=True)
+        num("sample_dt", lo=0.0, lo_open=True)
+        num("rtol", lo=RTOL_MIN, hi=RTOL_MAX)
+        num("atol", lo=RTOL_MIN, hi=RTOL_MAX)
+        if self.duration / self.sample_dt > MAX_SAMPLES:
+            raise ValueError(
+                f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
+                f"more than {MAX_SAMPLES:g}; shorten the run or raise `sample_dt`"
+            )
+        if self.method not in METHODS:
+            raise ValueError(
+                f"`method` must be one of {', '.join(METHODS)} (scipy.integrate.solve_ivp), "
+                f"got {self.method!r}"
+            )
+        if self.mu is not None:
+            num("mu", lo=0.0)
+        if self.torque_limit is not None:
+            num("torque_limit", lo=0.0, lo_open=True)
+        if not isinstance(self.check_contact, bool):
+            raise ValueError(f"`check_contact` must be True or False, got {self.check_contact!r}")
+        if self.progress is not None and not callable(self.progress):
+            raise ValueError(f"`progress` must be callable or None, got {self.progress!r}")
+        if self.compiled not in (None, True, False):
+            raise ValueError(f"`compiled` must be True, False or None, got {self.compiled!r}")
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
@@ -207,14 +234,22 @@ def simulate(
     if not callable(controller):
         raise ValueError(f"`controller` must be callable as controller(t, x), got {controller!r}")
     compiled = use_compiled(opts.compiled)
-    if (
-        compiled
-        and opts.method == "DOP853"
-        and callable(getattr(controller, "torque_function", None))
-    ):
-        return _simulate_native(robot, controller, x0, opts, reduced, launch)
-    model = _Model(robot, reduced, compiled)
-    torque = _torque_fn(controller, model, compiled)
+    try:
+        if (
+            compiled
+            and opts.method == "DOP853"
+            and callable(getattr(controller, "torque_function", None))
+        ):
+            return _simulate_native(robot, controller, x0, opts, reduced, launch)
+        model = _Model(robot, reduced, compiled)
+        torque = _torque_fn(controller, model, compiled)
+    except CompilerError as exc:
+        if opts.compiled is not None:
+            raise
+        fall_back_to_interpreted(exc)
+        compiled = False
+        model = _Model(robot, reduced, compiled)
+        torque = _torque_fn(controller, model, compiled)
     xi0 = model.dynamics.to_internal(x0)
     counter = [0]
     last_report = [time.perf_counter()]
