@@ -112,7 +112,9 @@ def test_invalid_utf8_names_the_file_and_line(tmp_path):
 
 def test_numpy_scalars_are_numbers():
     """A value computed with NumPy is accepted as the float it stands for."""
-    cfg = RobotConfig.from_dict({"ball": {"mass": np.float32(0.003)}, "vhc": {"c": np.float64(0.3)}})
+    cfg = RobotConfig.from_dict(
+        {"ball": {"mass": np.float32(0.003)}, "vhc": {"c": np.float64(0.3)}}
+    )
     assert cfg.params.ball.mass == pytest.approx(0.003, rel=1e-7)
     assert type(cfg.params.ball.mass) is float
 

@@ -87,7 +87,9 @@ CASES = [
 def test_thesis_4_29_agrees_with_numerics_for_a_point_ball(a, b, c):
     """As R -> 0 the exact classification tends to the thesis' analytic eq. 4.29."""
     # A thin shell of that radius: no ball of its mass and size can have more inertia.
-    ball = BallParameters(radius=12.5e-3 + 1e-9, half_gap=12.5e-3, inertia=2 / 3 * 3e-3 * 12.5e-3**2)
+    ball = BallParameters(
+        radius=12.5e-3 + 1e-9, half_gap=12.5e-3, inertia=2 / 3 * 3e-3 * 12.5e-3**2
+    )
     robot = Robot(RobotParameters(ball=ball, shape=Butterfly(a, b)))
     rd = ReducedDynamics(robot.dynamics, SineVHC(c))
     at0, at_half, _ = classify_at_symmetric_points(rd)

@@ -127,7 +127,7 @@ def _place_new(tmp: Path, path: Path) -> None:
     os.unlink(tmp)
 
 
-def atomic_write(path: str | os.PathLike[str], writer: Callable[[IO[bytes]], None]) -> Path:
+def atomic_write(path: str | os.PathLike[str], writer: Callable[[IO[bytes]], object]) -> Path:
     """Call ``writer(file)`` on a temporary file beside ``path``, then move it to ``path``.
 
     The file is complete before it appears under its name; it never replaces an

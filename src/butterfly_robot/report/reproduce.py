@@ -20,6 +20,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.config import RobotConfig
 from butterfly_robot.io import atomic_write_json, atomic_write_text, to_jsonable, write_folder
@@ -270,6 +271,7 @@ def reproduce(
         figdir.mkdir()
         embedded = {}
         for name, fn in FIGURES.items():
+            check_interrupt()
             say(f"figure {name}")
             fig = fn(study)
             fig.savefig(figdir / f"{name}.svg")

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
+from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot.config import RobotConfig
 from butterfly_robot.control import Stabilizer, stabilizer_from_config
 from butterfly_robot.model import (
@@ -190,6 +191,7 @@ def run_study(
     current: list[tuple[str, float]] = []
 
     def step(name: str | None) -> None:
+        check_interrupt()
         now = time.perf_counter()
         if current:
             prev, started = current.pop()

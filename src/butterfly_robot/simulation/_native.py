@@ -242,7 +242,19 @@ class NativeSimulator:
         def ptr(a: NDArray[Any], kind: Any = ctypes.c_double) -> Any:
             return a.ctypes.data_as(ctypes.POINTER(kind))
 
-        cb = _PROGRESS(lambda t: int(bool(progress(t)))) if progress is not None else _PROGRESS()
+        # The callback always runs (every PROGRESS_EVERY steps): it is where Python sees a
+        # pending Ctrl-C during a long C run. An exception raised in it (KeyboardInterrupt
+        # included) cannot cross C, so it aborts the run and is raised again below.
+        raised: list[BaseException] = []
+
+        def on_progress(t: float) -> int:
+            try:
+                return int(bool(progress(t))) if progress is not None else 0
+            except BaseException as exc:
+                raised.append(exc)
+                return 1
+
+        cb = _PROGRESS(on_progress)
         status = self._lib.bfr_integrate(
             ptr(pc_a), ptr(pr_a), ptr(q), ptr(modes, ctypes.c_int), 0.0, float(duration),
             ptr(y0), float(rtol), float(atol), math.inf, ptr(te), te.size, ptr(y_eval),
@@ -250,6 +262,8 @@ class NativeSimulator:
             ctypes.byref(n_ev), ctypes.byref(nfev), ctypes.byref(steps), ctypes.byref(t_end),
             ptr(y_end), cb, PROGRESS_EVERY,
         )  # fmt: skip
+        if raised:
+            raise raised[0]
         n = n_done.value
         stored = min(n_ev.value, EVENT_CAPACITY)
         found = tuple(

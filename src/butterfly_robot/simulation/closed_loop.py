@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._checks import integer, real
+from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
@@ -54,6 +55,8 @@ FloatArray = NDArray[np.float64]
 PLANT_SUBSTEPS = 4
 #: Smoothing velocity of the Coulomb friction model (rad/s).
 FRICTION_SMOOTHING = 1e-2
+#: Control ticks between two looks for a pending Ctrl-C.
+INTERRUPT_EVERY = 100
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
 #: Largest |mismatch| of one plant parameter (a fraction).
@@ -446,6 +449,8 @@ def simulate_closed_loop(
         if opts.torque_limit is not None:
             u = min(max(u, -opts.torque_limit), opts.torque_limit)
         xi = np.asarray(plant_step(xi, u)).ravel()
+        if k % INTERRUPT_EVERY == 0:
+            check_interrupt()
         if opts.progress is not None:
             now = time.perf_counter()
             if now - last_report > 0.5:

@@ -36,6 +36,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from butterfly_robot._interrupt import check as check_interrupt
+from butterfly_robot._interrupt import ignore_in_worker
+
 __all__ = ["LOOPS", "RobustnessResult", "RobustnessRun", "RobustnessSpec", "run_robustness"]
 
 FloatArray = NDArray[np.float64]
@@ -203,6 +206,15 @@ def _one_run(
     )
 
 
+def _stop_workers(ex: ProcessPoolExecutor) -> None:
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
+
+
 def run_robustness(
     config: Any,
     spec: RobustnessSpec | None = None,
@@ -227,7 +239,12 @@ def run_robustness(
     config_json = json.dumps(config.to_dict())
     spec_dict = asdict(sp)
     own = executor is None
-    ex = executor if executor is not None else ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
+    ex = (
+        executor
+        if executor is not None
+        else ProcessPoolExecutor(max_workers=os.cpu_count() or 1, initializer=ignore_in_worker)
+    )
+    finished = False
     try:
         futures = [
             ex.submit(_one_run, config_json, spec_dict, i, draws[i].tolist())
@@ -236,9 +253,15 @@ def run_robustness(
         runs = []
         for n, fut in enumerate(futures, start=1):
             runs.append(fut.result())
+            check_interrupt()
             if progress is not None:
                 progress(n, sp.runs)
+        finished = True
     finally:
         if own:
-            ex.shutdown(wait=True, cancel_futures=True)
+            if not finished and isinstance(ex, ProcessPoolExecutor):
+                # Interrupted or failed: do not wait for the runs in flight.
+                _stop_workers(ex)
+            else:
+                ex.shutdown(wait=True, cancel_futures=True)
     return RobustnessResult(sp, tuple(runs))

@@ -1,0 +1,364 @@
+"""Reliability: the user's files survive every flag, faults end in one line and an exit
+code, and a kill at any instant leaves one complete version of an output."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from butterfly_robot.cli.main import main
+from butterfly_robot.errors import OutputPathError
+from butterfly_robot.io import MANIFEST, atomic_write_text, prepare_output_dir, write_folder
+
+CLI = [sys.executable, "-m", "butterfly_robot.cli.main"]
+
+
+def user_files(folder: Path) -> dict[str, bytes]:
+    """A user's folder: a document and a sub-folder with data, none written by the package."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "thesis.docx").write_bytes(b"my thesis")
+    (folder / "sub").mkdir(exist_ok=True)
+    (folder / "sub" / "data.csv").write_bytes(b"t,x\n0,1\n")
+    return snapshot(folder)
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def simulate_into(out: str, *extra: str) -> int:
+    return main(["simulate", "--duration", "0.05", "--json", "--out", out, *extra])
+
+
+# --------------------------------------------------------------------------- data loss
+
+
+@pytest.mark.parametrize("target", [".", "..", "./", "sub/..", "/", "~"])
+def test_force_refuses_the_current_home_and_root_folders(tmp_path, monkeypatch, capsys, target):
+    """`--out . --force` once deleted every file in the current folder: now it is refused
+    before any work, and every file stays."""
+    work = tmp_path / "work"
+    before = user_files(work)
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(work))
+    assert simulate_into(target, "--force") == 2
+    err = capsys.readouterr().err
+    assert "is refused" in err
+    assert snapshot(work) == before
+
+
+def test_force_refuses_a_folder_with_files_the_package_did_not_write(tmp_path, capsys):
+    out = tmp_path / "userdir"
+    before = user_files(out)
+    assert simulate_into(str(out), "--force") == 2
+    err = capsys.readouterr().err
+    assert "holds 2 file(s) the package did not write (sub/data.csv, thesis.docx)" in err
+    assert snapshot(out) == before
+
+
+def test_without_force_a_non_empty_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "userdir"
+    before = user_files(out)
+    assert simulate_into(str(out)) == 2
+    assert "--force" in capsys.readouterr().err
+    assert snapshot(out) == before
+
+
+def test_force_replaces_the_package_output_and_nothing_else(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert simulate_into(str(out)) == 0
+    first = json.loads((out / "run.json").read_text())
+    assert simulate_into(str(out), "--force") == 0
+    capsys.readouterr()
+    assert json.loads((out / "run.json").read_text())["summary"]["t_end_s"] == 0.05
+    assert first["summary"]["t_end_s"] == 0.05
+    listed = json.loads((out / MANIFEST).read_text())["files"]
+    assert sorted(listed) == ["run.csv", "run.json", "run.npz"]
+    # Nothing is left beside it: no hidden .new / .old folders.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_user_file_added_to_a_package_folder_blocks_force(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert simulate_into(str(out)) == 0
+    (out / "notes.txt").write_text("mine")
+    assert simulate_into(str(out), "--force") == 2
+    assert "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "run.csv").exists()
+
+
+def test_a_file_that_appears_during_the_work_is_not_deleted(tmp_path):
+    """The emptiness check runs again at the swap: a file created meanwhile survives, and
+    the new output is kept aside, not lost."""
+    out = tmp_path / "report"
+
+    def writer(folder: Path) -> None:
+        (folder / "index.html").write_text("new")
+        out.mkdir()
+        (out / "yours.txt").write_text("created during the run")
+
+    with pytest.raises(OutputPathError, match=r"The new output is kept in") as info:
+        write_folder(out, writer, force=False)
+    assert (out / "yours.txt").read_text() == "created during the run"
+    kept = Path(str(info.value).split("kept in ")[1].strip("'"))
+    assert (kept / "index.html").read_text() == "new"
+
+
+def test_a_symlinked_out_is_refused(tmp_path, capsys):
+    real = tmp_path / "real"
+    before = user_files(real)
+    (tmp_path / "link").symlink_to(real)
+    assert simulate_into(str(tmp_path / "link"), "--force") == 2
+    assert "symbolic link" in capsys.readouterr().err
+    assert snapshot(real) == before
+
+
+def test_a_missing_parent_is_not_created(tmp_path, capsys):
+    assert simulate_into(str(tmp_path / "a" / "b")) == 2
+    assert "does not exist; create it first" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["plan", "--export-csv", "{f}"],
+        ["plan", "--export-json", "{f}"],
+        ["animate", "--run", "{run}", "--out", "{f}"],
+    ],
+)
+def test_exports_never_overwrite_a_file(tmp_path, capsys, argv):
+    run = tmp_path / "r"
+    assert simulate_into(str(run)) == 0
+    f = tmp_path / ("robot.gif" if "animate" in argv else "mine.csv")
+    f.write_bytes(b"precious")
+    args = [a.format(f=f, run=run / "run.json") for a in argv]
+    assert main(args) == 2
+    assert "does not overwrite files" in capsys.readouterr().err
+    assert f.read_bytes() == b"precious"
+
+
+def test_export_into_a_missing_folder_is_refused(tmp_path, capsys):
+    assert main(["plan", "--export-csv", str(tmp_path / "nope" / "orbit.csv")]) == 2
+    assert "does not exist; create it first" in capsys.readouterr().err
+
+
+def test_outputs_get_the_users_umask(tmp_path, capsys):
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "run"
+        assert simulate_into(str(out)) == 0
+        atomic_write_text(tmp_path / "x.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    for p in [*out.iterdir(), tmp_path / "x.txt"]:
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644, p
+
+
+def test_reproduce_checks_a_read_only_target_before_the_study(tmp_path, capsys):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    start = time.perf_counter()
+    assert main(["reproduce", "--quick", "--out", str(ro / "report")]) == 3
+    assert time.perf_counter() - start < 5
+
+
+def test_reproduce_refuses_before_the_study(tmp_path, monkeypatch, capsys):
+    """The refusal comes first: no minute of work is thrown away (the study is not run)."""
+    import importlib
+
+    rep = importlib.import_module("butterfly_robot.report.reproduce")
+
+    def no_study(*a, **k):
+        raise AssertionError("the study ran before the output was checked")
+
+    monkeypatch.setattr(rep, "run_study", no_study)
+    before = user_files(tmp_path / "mine")
+    assert main(["reproduce", "--quick", "--out", str(tmp_path / "mine"), "--force"]) == 2
+    assert snapshot(tmp_path / "mine") == before
+
+
+_KILLER = textwrap.dedent(
+    """
+    import os, sys
+    from pathlib import Path
+    import butterfly_robot.io as bio
+
+    out, when = Path(sys.argv[1]), sys.argv[2]
+    if when == "before_swap":
+        bio._swap_in = lambda new, target, force: os._exit(9)
+    elif when == "before_delete":
+        bio._remove_owned = lambda old: os._exit(9)
+    elif when == "between_renames":
+        bio._exchange = lambda a, b: False
+        real_rename = os.rename
+        calls = []
+        def rename(a, b):
+            calls.append(1)
+            real_rename(a, b)
+            if len(calls) == 1:
+                os._exit(9)
+        bio.os.rename = rename
+
+    def write(folder):
+        (folder / "a.txt").write_text("new a")
+        (folder / "b.txt").write_text("new b")
+
+    bio.write_folder(out, write, force=True)
+    """
+)
+
+
+@pytest.mark.parametrize("when", ["before_swap", "before_delete", "between_renames"])
+def test_a_kill_at_the_swap_leaves_one_complete_version(tmp_path, when):
+    """Killed before the swap: the old version is whole at the target. Killed after it:
+    the new one is. Without an atomic exchange, killed between the two renames: both
+    versions are whole on disk, the old one under a hidden name beside the target."""
+    out = tmp_path / "out"
+
+    def old(folder: Path) -> None:
+        (folder / "a.txt").write_text("old a")
+        (folder / "b.txt").write_text("old b")
+
+    write_folder(out, old, force=False)
+    proc = subprocess.run([sys.executable, "-c", _KILLER, str(out), when], capture_output=True)
+    assert proc.returncode == 9, proc.stderr.decode()
+    versions = []
+    for folder in [out, *tmp_path.glob(".out.*")]:
+        files = snapshot(folder) if folder.is_dir() else {}
+        content = {k: v for k, v in files.items() if k != MANIFEST}
+        versions.append(content)
+    complete = [{"a.txt": b"old a", "b.txt": b"old b"}, {"a.txt": b"new a", "b.txt": b"new b"}]
+    if when == "before_swap":
+        assert versions[0] == complete[0]
+    elif when == "before_delete":
+        assert versions[0] == complete[1]
+    else:
+        assert complete[0] in versions and complete[1] in versions
+
+
+def test_prepare_output_dir_returns_an_absolute_path(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert prepare_output_dir("fresh", force=False) == tmp_path / "fresh"
+
+
+# --------------------------------------------------------------------------- faults
+
+
+def run_cli(*args: str, env: dict[str, str] | None = None, **kw) -> subprocess.CompletedProcess:
+    full = {**os.environ, **(env or {})}
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, env=full, **kw)
+
+
+def test_closed_pipe_is_quiet_and_exits_141():
+    proc = subprocess.run(
+        f"{sys.executable} -m butterfly_robot.cli.main plan | head -c 1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        executable="/bin/bash",
+        env={**os.environ, "PIPESTATUS_CHECK": "1"},
+    )
+    assert proc.stdout == "a"
+    assert "Traceback" not in proc.stderr
+    script = (
+        f"{sys.executable} -m butterfly_robot.cli.main plan | head -c 1 >/dev/null; "
+        'echo "${PIPESTATUS[0]}"'
+    )
+    rc = subprocess.run(script, shell=True, capture_output=True, text=True, executable="/bin/bash")
+    assert rc.stdout.strip() == "141"
+    assert "Traceback" not in rc.stderr
+
+
+def test_ctrl_c_ends_promptly_with_130(tmp_path):
+    """SIGINT during a long realistic run: one line on stderr, exit 130, within seconds."""
+    proc = subprocess.Popen(
+        [*CLI, "simulate", "--controller", "stabilizing", "--realistic", "--duration", "600"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(6)
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert time.perf_counter() - sent < 3
+    assert proc.returncode == 130
+    assert "interrupted" in err and "Traceback" not in err
+
+
+def test_read_only_target_is_one_line_and_exit_3(tmp_path):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    proc = run_cli("simulate", "--duration", "0.05", "--out", str(ro / "x"))
+    assert proc.returncode == 3 and "Traceback" not in proc.stderr
+
+
+def test_a_truncated_cached_library_is_rebuilt(tmp_path):
+    """The cache heals: a truncated library fails its checksum and is built again."""
+    from butterfly_robot.compiled import compiler
+
+    if compiler() is None:
+        pytest.skip("needs a C compiler to build the library at all")
+    env = {"BUTTERFLY_ROBOT_CACHE": str(tmp_path / "cache")}
+    first = run_cli("simulate", "--duration", "0.2", "--json", env=env)
+    assert first.returncode == 0, first.stderr
+    libs = list((tmp_path / "cache").rglob("bfr_native_*.so"))
+    assert libs
+    for lib in libs:
+        with open(lib, "r+b") as fh:
+            fh.truncate(1000)
+    again = run_cli("simulate", "--duration", "0.2", "--json", env=env)
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["t_end_s"] == json.loads(first.stdout)["t_end_s"]
+    assert all(lib.stat().st_size > 1000 for lib in libs)
+
+
+@pytest.mark.parametrize("fault", ["read_only_cache", "file_as_cache", "failing_compiler"])
+def test_a_broken_compiled_route_falls_back_with_one_warning(tmp_path, fault):
+    cache = tmp_path / "cache"
+    env = {"BUTTERFLY_ROBOT_CACHE": str(cache)}
+    if fault == "file_as_cache":
+        cache.write_text("not a folder")
+    elif fault == "read_only_cache":
+        if os.geteuid() == 0:
+            pytest.skip("root writes into read-only folders")
+        cache.mkdir()
+        cache.chmod(0o555)
+    else:
+        env["CC"] = "/bin/false"
+    proc = run_cli("simulate", "--duration", "0.2", "--json", env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["status"] == "completed"
+    warnings = [ln for ln in proc.stderr.splitlines() if "running interpreted" in ln]
+    assert len(warnings) == 1, proc.stderr
+    forced = run_cli("simulate", "--duration", "0.2", "--compiled", env=env)
+    assert forced.returncode == 3
+    assert "the compiled route was asked for" in forced.stderr
+    assert "Traceback" not in forced.stderr
+
+
+def test_help_says_where_the_cache_lives():
+    proc = run_cli("--help", env={"BUTTERFLY_ROBOT_CACHE": "/some/where"})
+    assert "/some/where" in proc.stdout
