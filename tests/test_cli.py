@@ -67,10 +67,23 @@ def test_console_script_version_and_help():
 def test_stabilize_json(capsys):
     assert main(["stabilize", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["stable"] is True
-    assert data["floquet_abs_max"] < 1
+    assert data["stable"] is True and data["usable"] is True
+    # The README's numbers, within their printed precision (3 periods, 9.67e-4).
+    assert data["riccati_periods"] == 3
+    assert data["floquet_abs_max"] == pytest.approx(9.67e-4, abs=5e-7)
     assert len(data["floquet_multipliers"]) == 3
     assert len(data["gain_min"]) == 3
+    assert data["orbit_stays_on_frame"] is True
+
+
+def test_stabilize_refuses_an_orbit_that_leaves_the_frame(tmp_path, capsys):
+    """A Floquet-stable design of an orbit the ball cannot follow is not usable (exit 1)."""
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text("[launch]\nvarphi_dot = 14.0\n")
+    assert main(["stabilize", "--config", str(cfg), "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    assert data["orbit_stays_on_frame"] is False and data["usable"] is False
+    assert data["normal_force_min_N"] <= 0
 
 
 def test_simulate_stabilizing_json(capsys):
@@ -80,16 +93,25 @@ def test_simulate_stabilizing_json(capsys):
             "--controller",
             "stabilizing",
             "--duration",
-            "4",
+            "20",
             "--theta-error",
-            "0.02",
+            "0.05",
+            "--speed-error",
+            "0.1",
+            "--rtol",
+            "1e-10",
             "--json",
         ]
     )
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["status"] == "completed"
     assert data["lost_contact_at_s"] is None
-    assert max(abs(v) for v in data["transverse_error_final"]) < 1e-2
+    # The README's run: 5.14417 revolutions, peak 0.0520153 N m, and the transverse error
+    # back at integrator precision (printed 1e-11..1e-9; any machine stays below 1e-8).
+    assert data["revolutions"] == pytest.approx(5.14417, abs=5e-6)
+    assert data["torque_peak_Nm"] == pytest.approx(0.0520153, abs=5e-8)
+    assert data["normal_force_min_N"] == pytest.approx(0.0215478, abs=5e-8)
+    assert max(abs(v) for v in data["transverse_error_final"]) < 1e-8
 
 
 def test_realistic_flags_need_the_stabilizing_controller(capsys):
@@ -118,6 +140,21 @@ def test_plan_export_and_analyze_vhc(tmp_path, capsys):
         "stays_on_frame",
     ):
         assert key in data
+    # The README's plan, to its printed digits.
+    readme = {
+        "period_s": 1.94823,
+        "varphi_dot_min_rad_s": 0.890206,
+        "varphi_dot_max_rad_s": 4.3,
+        "theta_dot_min_rad_s": 0.086,
+        "theta_dot_max_rad_s": 5.79394,
+        "normal_force_min_N": 0.0215827,
+        "friction_coefficient_required": 0.362181,
+        "torque_peak_Nm": 0.0514375,
+        "min_launch_speed_rad_s": 4.216074,
+    }
+    for key, value in readme.items():
+        assert data[key] == pytest.approx(value, rel=1e-5), key
+    assert data["rolls_one_way"] is True and data["stays_on_frame"] is True
     assert csv_path.read_text().startswith("t_s,theta_rad")
     assert main(["analyze-vhc", "--c-range", "0:0.6", "--points", "7", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)

@@ -23,6 +23,7 @@ def best_friction(robot):
     return design_vhc(robot.dynamics, "sine", "friction")
 
 
+@pytest.mark.slow
 def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_friction):
     res = best_friction
     assert res.success, res.message
@@ -33,6 +34,7 @@ def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_frictio
     assert res.value <= thesis.friction_coefficient_required
 
 
+@pytest.mark.slow
 def test_friction_optimum_is_local(robot, best_friction):
     """Perturbing c by +-1e-3 (same launch) is worse or violates a constraint."""
     res = best_friction
@@ -45,6 +47,7 @@ def test_friction_optimum_is_local(robot, best_friction):
             assert m["friction"] >= res.value - 1e-4
 
 
+@pytest.mark.slow
 def test_constraints_hold_on_a_fine_grid(robot, best_friction):
     res = best_friction
     rd = ReducedDynamics(robot.dynamics, res.vhc)
@@ -62,12 +65,14 @@ def test_infeasible_request_ends_with_a_message(robot):
         "sine",
         "friction",
         DesignConstraints(normal_force_margin=1.0),
-        max_evaluations=40,
+        starts=[np.array([0.3])],
+        max_evaluations=10,
     )
     assert not res.success
     assert "F_n >= margin" in res.message
 
 
+@pytest.mark.slow
 def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
     out = tmp_path / "found.toml"
     rc = main(
@@ -93,9 +98,37 @@ def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
     assert planned["torque_peak_Nm"] == pytest.approx(data["metrics"]["torque"], rel=2e-2)
 
 
+@pytest.mark.slow
 def test_infeasible_cli_is_not_a_traceback(capsys):
     rc = main(["design-vhc", "--normal-force-margin", "1.0"])
     captured = capsys.readouterr()
     assert rc == 1
     assert "no feasible design found" in captured.out
     assert "Traceback" not in captured.err
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (
+            {"weights": (-1.0, 1.0, 1.0)},
+            r"`weights\[0\]` \(--weights\) must be a finite number >= 0",
+        ),
+        ({"weights": (float("nan"), 1.0, 1.0)}, r"`weights\[0\]`"),
+        ({"weights": (0.0, 0.0, 0.0)}, r"must not all be 0"),
+        ({"mu_max": -0.1}, r"`mu_max` \(--mu-max\) must be a finite number > 0"),
+        ({"torque_limit": float("nan")}, r"`torque_limit` \(--torque-limit\)"),
+        ({"period_min": 3.0, "period_max": 2.0}, r"`period_min` = 3 s must be below"),
+        ({"speed_margin": -1.0}, r"`speed_margin` \(--speed-margin\)"),
+    ],
+)
+def test_bad_constraints_are_refused_not_reported_infeasible(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DesignConstraints(**kwargs)
+
+
+def test_a_zero_evaluation_budget_is_refused(robot, capsys):
+    with pytest.raises(ValueError, match=r"`max_evaluations` \(--max-evaluations\) must be"):
+        design_vhc(robot.dynamics, "sine", "friction", max_evaluations=0)
+    assert main(["design-vhc", "--max-evaluations", "0"]) == 2
+    assert main(["design-vhc", "--weights", "1", "nan", "1"]) == 2

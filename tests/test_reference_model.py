@@ -1,4 +1,4 @@
-"""An independent, hand-written NumPy model agrees with the package (benchmarks/reference.py)."""
+"""An independent, hand-written NumPy model (butterfly_robot.perf.reference) agrees."""
 
 from __future__ import annotations
 
@@ -20,9 +20,11 @@ def test_reference_rhs_matches(robot):
     rng = np.random.default_rng(4)
     for xi in rng.normal(size=(20, 4)):
         u = float(rd.f_feedforward(xi, rd.parameter_values))
-        assert abs(u - ref.feedforward(xi)) <= 1e-7 * max(abs(u), 1e-3)
+        # Both are exact to rounding (hand-derived derivatives against CasADi's AD): they
+        # agree to about 1e-14 relative; 1e-11 leaves room for any machine's rounding.
+        assert abs(u - ref.feedforward(xi)) <= 1e-11 * max(abs(u), 1e-3)
         pkg = np.asarray(robot.dynamics.f_xi_dot(xi, u)).ravel()
-        np.testing.assert_allclose(ref.rhs(0.0, xi), pkg, rtol=1e-6, atol=1e-7 * np.abs(pkg).max())
+        np.testing.assert_allclose(ref.rhs(0.0, xi), pkg, rtol=0, atol=1e-11 * np.abs(pkg).max())
 
 
 def test_reference_follows_the_package_orbit(robot):

@@ -181,6 +181,18 @@ def test_latency_replay_beats_ignoring_the_delay(robot):
 
 @pytest.mark.slow
 def test_robustness_small_study():
+    """Four realistic runs of 5 s: every run rolls on (the 20-run study is `-m slow`)."""
+    from butterfly_robot import load_config
+    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+
+    cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
+    res = run_robustness(cfg, RobustnessSpec(runs=4, seed=1, duration=5.0))
+    assert len(res.runs) == 4
+    assert res.success_rate == 1.0, res.summary()
+
+
+@pytest.mark.slow
+def test_robustness_study():
     from butterfly_robot import load_config
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 

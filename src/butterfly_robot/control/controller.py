@@ -154,8 +154,15 @@ class TransverseController:
         self.phase_origin = float(v0)
         self.period = float(per)
         self.phase_grid = np.linspace(0.0, per, PHASE_POINTS + 1)
-        self.gain_table = np.asarray(k_grid, dtype=float)
-        self.speed_squared_table = np.asarray(ystar, dtype=float)
+        # Periodic by construction: the last row is the first, bit for bit (the two ends
+        # are one phase; computed separately they differ in the last digits, and periodic
+        # splines, SciPy's among them, refuse that).
+        k_grid = np.asarray(k_grid, dtype=float)
+        k_grid[-1] = k_grid[0]
+        ystar = np.asarray(ystar, dtype=float)
+        ystar[-1] = ystar[0]
+        self.gain_table = k_grid
+        self.speed_squared_table = ystar
         s = rd.dynamics.sym
         xi = s.xi
         geo = s.geo

@@ -2,17 +2,35 @@
 
 This is the version a researcher would write without this package: the same
 physics (exact ball-centre curve, Euler-Lagrange dynamics in ``(theta, varphi)``,
-the thesis' VHC feed-forward), integrated with ``scipy.integrate.solve_ivp``. Every
-derivative of the geometry is a central finite difference, and nothing is shared
-with the package. It serves two purposes:
+the thesis' VHC feed-forward), integrated with ``scipy.integrate.solve_ivp``. Nothing
+is shared with the package. Every derivative of the geometry is derived by hand in
+closed form (below), as a careful researcher's model would have: finite differences
+would make the integrator's step size, and so the reference's cost, depend on the
+machine's rounding. It serves two purposes:
 
-* an independent check of the package's model (``benchmarks/test_reference.py`` and
+* an independent check of the package's model (``tests/test_reference_model.py`` and
   ``butterfly-robot bench`` assert that both give the same trajectory over the first
   period of the orbit);
 * the baseline of the speed measurements.
 
 Internal state ``xi = (theta, phi, theta_dot, varphi_dot)`` with ``phi`` the contact angle,
 as in the package, because ``varphi = g(phi)`` has a closed form and ``phi`` needs no inversion.
+
+The derivatives (a prime is d/d phi, ``P3`` the third derivative). With
+``e_r = (sin phi, cos phi)``, ``e_phi = (cos phi, -sin phi)`` (so ``e_r' = e_phi``,
+``e_phi' = -e_r``) and ``d_k`` the k-th derivative of ``delta = A - B cos 2 phi``, the
+contour ``P = d_0 e_r`` has
+
+    P1 = d_1 e_r + d_0 e_phi
+    P2 = (d_2 - d_0) e_r + 2 d_1 e_phi
+    P3 = (d_3 - 3 d_1) e_r + (3 d_2 - d_0) e_phi.
+
+With ``L = |P1|`` and the signed curvature ``kappa = (P1 x P2) / L^3``, the normal
+``n = k x P1 / L`` turns as ``n' = -kappa P1``, so the ball centre ``rho = P + R n`` has
+``rho' = (1 - R kappa) P1`` and ``rho'' = -R kappa' P1 + (1 - R kappa) P2`` with
+``kappa' = (P1 x P3) / L^3 - 3 kappa (P1 . P2) / L^2``. Its polar angle (from +y,
+towards +x) ``g = atan2(rho_x, rho_y)`` has ``g' = (rho_y rho_x' - rho_x rho_y') / |rho|^2``
+and ``g'' = ((rho_y rho_x'' - rho_x rho_y'') - 2 g' (rho . rho')) / |rho|^2``.
 """
 
 from __future__ import annotations
@@ -32,20 +50,34 @@ R_F = 12.5e-3
 A, B = 0.1095, 0.0405
 C_VHC = 0.49
 R = math.sqrt(R_B**2 - R_F**2)
-H1 = 1e-5  # step of first differences (rad)
-H2 = 1e-4  # step of second differences (rad)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _curve(phi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``rho``, ``rho'`` and ``rho''`` (derivatives in ``phi``) of the ball centre (m)."""
+    s, c = math.sin(phi), math.cos(phi)
+    s2, c2 = math.sin(2 * phi), math.cos(2 * phi)
+    d0, d1, d2, d3 = A - B * c2, 2 * B * s2, 4 * B * c2, -8 * B * s2
+    er, ep = np.array([s, c]), np.array([c, -s])
+    p1 = d1 * er + d0 * ep
+    p2 = (d2 - d0) * er + 2 * d1 * ep
+    p3 = (d3 - 3 * d1) * er + (3 * d2 - d0) * ep
+    length = math.hypot(p1[0], p1[1])
+    kappa = _cross(p1, p2) / length**3
+    kappa1 = _cross(p1, p3) / length**3 - 3 * kappa * float(p1 @ p2) / length**2
+    n = np.array([-p1[1], p1[0]]) / length
+    rho = d0 * er + R * n
+    rho1 = (1 - R * kappa) * p1
+    rho2 = -R * kappa1 * p1 + (1 - R * kappa) * p2
+    return rho, rho1, rho2
 
 
 def rho(phi: float) -> np.ndarray:
     """Ball centre in the body frame at contact angle ``phi`` (m)."""
-    s, c = math.sin(phi), math.cos(phi)
-    d = A - B * math.cos(2 * phi)
-    d1 = 2 * B * math.sin(2 * phi)
-    length = math.hypot(d, d1)
-    # n = (d xi - d1 e) / L with xi = (sin, cos), e = (cos, -sin)
-    nx = (d * s - d1 * c) / length
-    ny = (d * c + d1 * s) / length
-    return np.array([d * s + R * nx, d * c + R * ny])
+    return _curve(phi)[0]
 
 
 def g(phi: float) -> float:
@@ -55,23 +87,44 @@ def g(phi: float) -> float:
     return phi - math.atan2(R * d1, d * (math.hypot(d, d1) + R))
 
 
-def _dphi(f, phi: float, h: float = H1):
-    return (f(phi + h) - f(phi - h)) / (2 * h)
+def _g_derivatives(phi: float) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """``g'``, ``g''``, and ``rho``, ``rho'``, ``rho''``."""
+    r, r1, r2 = _curve(phi)
+    dd = float(r @ r)
+    g1 = (r[1] * r1[0] - r[0] * r1[1]) / dd
+    g2 = ((r[1] * r2[0] - r[0] * r2[1]) - 2 * g1 * float(r @ r1)) / dd
+    return g1, g2, r, r1, r2
+
+
+def g_prime(phi: float) -> float:
+    """``d varphi / d phi``."""
+    return _g_derivatives(phi)[0]
+
+
+def _mass_and_derivative(phi: float) -> tuple[np.ndarray, np.ndarray]:
+    """``M`` and ``dM/d varphi`` at contact angle ``phi``."""
+    g1, g2, r, r1, r2 = _g_derivatives(phi)
+    rv = r1 / g1  # d rho / d varphi
+    rv1 = (r2 * g1 - r1 * g2) / g1**2  # d rv / d phi
+    sp = math.hypot(rv[0], rv[1])
+    sp1 = float(rv @ rv1) / sp
+    m11 = J_F + J_B + M_BALL * float(r @ r)
+    m12 = M_BALL * _cross(r, rv) - J_B / R * sp
+    m22 = (M_BALL + J_B / R**2) * sp**2
+    dm11 = 2 * M_BALL * float(r @ r1)
+    dm12 = M_BALL * (_cross(r1, rv) + _cross(r, rv1)) - J_B / R * sp1
+    dm22 = (M_BALL + J_B / R**2) * 2 * sp * sp1
+    mass = np.array([[m11, m12], [m12, m22]])
+    dmass = np.array([[dm11, dm12], [dm12, dm22]]) / g1
+    return mass, dmass
 
 
 def mass_matrix(phi: float) -> np.ndarray:
-    gp = _dphi(g, phi)
-    r = rho(phi)
-    rv = _dphi(rho, phi) / gp
-    sp = math.hypot(rv[0], rv[1])
-    m11 = J_F + J_B + M_BALL * (r @ r)
-    m12 = M_BALL * (r[0] * rv[1] - r[1] * rv[0]) - J_B / R * sp
-    m22 = (M_BALL + J_B / R**2) * sp**2
-    return np.array([[m11, m12], [m12, m22]])
+    return _mass_and_derivative(phi)[0]
 
 
 def _dmass(phi: float) -> np.ndarray:
-    return _dphi(mass_matrix, phi, H2) / _dphi(g, phi)
+    return _mass_and_derivative(phi)[1]
 
 
 def coriolis(phi: float, q_dot: np.ndarray) -> np.ndarray:
@@ -89,8 +142,8 @@ def coriolis(phi: float, q_dot: np.ndarray) -> np.ndarray:
 
 
 def gravity(theta: float, phi: float) -> np.ndarray:
-    r = rho(phi)
-    rv = _dphi(rho, phi) / _dphi(g, phi)
+    g1, _, r, r1, _ = _g_derivatives(phi)
+    rv = r1 / g1
     c, s = math.cos(theta), math.sin(theta)
     # P = m g (sin th rho_x + cos th rho_y)
     g1 = M_BALL * GRAV * (c * r[0] - s * r[1])
@@ -122,7 +175,7 @@ def rhs(t: float, xi: np.ndarray, u: float | None = None) -> np.ndarray:
     q_dot = np.array([th_dot, v_dot])
     rhs_q = np.array([torque, 0.0]) - coriolis(phi, q_dot) @ q_dot - gravity(theta, phi)
     q_dd = np.linalg.solve(mass_matrix(phi), rhs_q)
-    return np.array([th_dot, v_dot / _dphi(g, phi), q_dd[0], q_dd[1]])
+    return np.array([th_dot, v_dot / g_prime(phi), q_dd[0], q_dd[1]])
 
 
 def phase_splines(grid: np.ndarray, gains: np.ndarray, ystar: np.ndarray) -> CubicSpline:

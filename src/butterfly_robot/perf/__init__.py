@@ -1,14 +1,13 @@
 """Speed measurements, side by side with the hand-written NumPy reference.
 
-The reference lives in the repository's ``benchmarks/reference.py`` (not in the
-package), so :func:`run_bench` needs a clone. Every measurement is a median of
+The reference is :mod:`butterfly_robot.perf.reference`, shipped with the package, so
+``bench`` runs from any install. Every measurement is a median of
 repeated runs in the same process; ratios are ``reference / package``.
 """
 
 from __future__ import annotations
 
 import functools
-import importlib.util
 import os
 import platform
 import statistics
@@ -18,7 +17,6 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -33,29 +31,11 @@ FloatArray = NDArray[np.float64]
 #: Tolerance of every timed simulation (rtol = atol).
 RTOL = 1e-9
 
-#: Where the reference is, relative to this file in a source checkout.
-REFERENCE = Path(__file__).resolve().parents[2] / "benchmarks" / "reference.py"
+def load_reference() -> ModuleType:
+    """The hand-written NumPy reference model, :mod:`butterfly_robot.perf.reference`."""
+    from butterfly_robot.perf import reference
 
-
-def load_reference(path: Path = REFERENCE) -> ModuleType:
-    """Import ``benchmarks/reference.py`` by path.
-
-    Raises
-    ------
-    FileNotFoundError
-        Not run from a clone of the repository.
-    """
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"the reference model {str(path)!r} is not there: run `bench` from a clone of the "
-            "repository (pip install -e .)"
-        )
-    spec = importlib.util.spec_from_file_location("butterfly_reference", path)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"cannot import {str(path)!r}")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return reference
 
 
 def _median_time(fn: Callable[[], Any], repeats: int) -> float:
