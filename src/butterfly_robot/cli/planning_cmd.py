@@ -121,7 +121,7 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
                 print(f"  {k:<20} {v:.6g}")
             if args.export:
                 print(f"wrote {args.export}")
-    return 0 if res.success else 1
+    return 0 if res.success and res.converged else 1
 
 
 def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:

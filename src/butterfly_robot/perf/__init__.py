@@ -31,6 +31,7 @@ FloatArray = NDArray[np.float64]
 #: Tolerance of every timed simulation (rtol = atol).
 RTOL = 1e-9
 
+
 def load_reference() -> ModuleType:
     """The hand-written NumPy reference model, :mod:`butterfly_robot.perf.reference`."""
     from butterfly_robot.perf import reference

@@ -45,7 +45,14 @@ from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
 from butterfly_robot.planning.reduced import ReducedDynamics
 from butterfly_robot.planning.vhc import VHC, AtanVHC, CustomVHC, FourierVHC, SineVHC
 
-__all__ = ["OBJECTIVES", "DesignConstraints", "DesignResult", "design_vhc", "evaluate_design"]
+__all__ = [
+    "OBJECTIVES",
+    "DesignConstraints",
+    "DesignResult",
+    "design_vhc",
+    "evaluate_design",
+    "periodic_peak",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -119,7 +126,9 @@ class DesignConstraints:
 class DesignResult:
     """The optimum (or the reason there is none).
 
-    ``success`` is True when COBYLA ended with every constraint satisfied.
+    ``success`` is True when COBYLA ended with every constraint satisfied;
+    ``converged`` is False when it stopped on its evaluation budget, not its tolerance
+    (the point then depends on the machine's rounding: raise ``max_evaluations``).
     """
 
     success: bool
@@ -132,6 +141,7 @@ class DesignResult:
     metrics: dict[str, float]
     evaluations: int
     constraints: DesignConstraints = field(default_factory=DesignConstraints)
+    converged: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -144,6 +154,7 @@ class DesignResult:
             "value": self.value,
             "metrics": self.metrics,
             "evaluations": self.evaluations,
+            "converged": self.converged,
             "constraints": asdict(self.constraints),
         }
 
@@ -212,15 +223,37 @@ def evaluate_design(
         orbit = nominal_orbit(reduced, 0.0, launch_speed, points)
     except ConvergenceError:
         return metrics, None
+    fn = orbit.normal_force
+    friction = (
+        periodic_peak(np.abs(orbit.friction_force) / fn) if np.all(fn > 0) else math.inf
+    )
     metrics.update(
-        peak_speed=float(np.max(orbit.varphi_dot)),
-        speed_min=float(np.min(orbit.varphi_dot)),
-        friction=orbit.friction_coefficient_required,
-        torque=float(np.max(np.abs(orbit.u))),
-        normal_force_min=float(np.min(orbit.normal_force)),
+        peak_speed=periodic_peak(orbit.varphi_dot),
+        speed_min=-periodic_peak(-orbit.varphi_dot),
+        friction=friction,
+        torque=periodic_peak(np.abs(orbit.u)),
+        normal_force_min=-periodic_peak(-fn),
         period=orbit.period,
     )
     return metrics, orbit
+
+
+def periodic_peak(y: FloatArray) -> float:
+    """Maximum of a smooth periodic signal from its samples over one period.
+
+    ``y`` holds ``N`` samples uniform in time with ``y[-1]`` the same phase as ``y[0]``.
+    The vertex of the parabola through the largest sample and its two neighbours
+    (error O(h^3) against O(h^2) for the sample itself). Unlike the largest sample,
+    it moves smoothly with the design parameters, so the optimizer sees a continuous
+    objective and stops on its tolerance, not on its budget.
+    """
+    z = np.asarray(y, dtype=float)[:-1]
+    i = int(np.argmax(z))
+    y0, y1, y2 = z[i - 1], z[i], z[(i + 1) % z.size]
+    curvature = y0 - 2 * y1 + y2
+    if not curvature < 0:
+        return float(y1)
+    return float(y1 - (y0 - y2) ** 2 / (8 * curvature))
 
 
 def _objective_value(objective: str, m: dict[str, float], w: tuple[float, float, float]) -> float:
@@ -325,7 +358,7 @@ def design_vhc(
             ok_c = all(v >= 0 for v in vals_c)
             scan.append((ok_c, fun(zc) if ok_c else -min(vals_c), zc))
     scan.sort(key=lambda e: (not e[0], e[1]))
-    best: tuple[float, FloatArray, str] | None = None
+    best: tuple[float, FloatArray, str, bool] | None = None
     z = scan[0][2]
     for _, _, z0 in scan[:COBYLA_STARTS]:
         res = minimize(
@@ -339,7 +372,8 @@ def design_vhc(
         ms = metrics_at(zs)
         ok = all(v >= -1e-6 for v in _constraint_values(ms, cons)) and "friction" in ms
         if ok and (best is None or fun(zs) < best[0]):
-            best = (fun(zs), zs, str(res.message))
+            # COBYLA's status 2: it used its whole budget before reaching its tolerance.
+            best = (fun(zs), zs, str(res.message), int(res.status) != 2)
         z = zs if best is None else best[1]
     m = metrics_at(z)
     vals = _constraint_values(m, cons)
@@ -368,10 +402,17 @@ def design_vhc(
         )
     # Report the optimum on a fine grid: the objectives are peaks over the orbit.
     m = evaluate_design(base.with_parameters(z[:n]), float(z[n]), REPORT_POINTS)[0]
+    converged = best[3] if best else False
+    note = (
+        ""
+        if converged
+        else "; NOT CONVERGED: COBYLA used its evaluation budget before its tolerance "
+        "(raise --max-evaluations)"
+    )
     return DesignResult(
         True,
         f"best of {COBYLA_STARTS} COBYLA runs after {len(cache)} evaluations "
-        f"({best[2] if best else ''})",
+        f"({best[2] if best else ''}){note}",
         family,
         build(z[:n]),
         float(z[n]),
@@ -380,6 +421,7 @@ def design_vhc(
         m,
         len(cache),
         cons,
+        converged,
     )
 
 

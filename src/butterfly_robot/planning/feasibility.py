@@ -331,8 +331,9 @@ class SineInterval:
         }
 
 
-#: Largest number of scan points of :func:`sine_admissible_interval`.
-SCAN_POINTS_MAX = 2001
+#: Largest number of scan points of :func:`sine_admissible_interval` (about 0.1 s each;
+#: the closed form gives the bound exactly, the scan only confirms it).
+SCAN_POINTS_MAX = 401
 
 
 def sine_admissible_interval(
@@ -348,7 +349,6 @@ def sine_admissible_interval(
     lo, hi = (float(c) for c in c_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"`c_range` must be two finite numbers lo < hi, got {c_range!r}")
-    # Each point is one scan of the period (about 10 ms); the closed form gives the bound.
     points = integer("points", points, lo=2, hi=SCAN_POINTS_MAX, error=ValueError)
     c_sym = ca.SX.sym("c")
     base = ReducedDynamics(
