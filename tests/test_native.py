@@ -177,18 +177,3 @@ def test_continuous_batch_converges_and_refuses_mismatch():
     assert len({r.theta_error for r in res.runs}) == 12
     with pytest.raises(ValueError, match="mismatch"):
         RobustnessSpec(loop="continuous", mismatch=0.05)
-
-
-def test_without_a_compiler_the_default_runs_interpreted(robot, reduced, monkeypatch, tmp_path):
-    """compiled=None falls back to CasADi's virtual machine and SciPy when no C compiler
-    is found; compiled=True then says what is missing."""
-    monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
-    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
-    monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "empty-cache"))
-    x0 = on_constraint(reduced, 0.0, 4.3)
-    res = simulate(
-        robot, FeedForward(reduced), x0, SimulationOptions(duration=0.5), reduced=reduced
-    )
-    assert res.success and res.metadata["solver"]["route"] == "scipy DOP853"
-    with pytest.raises(RuntimeError, match="no C compiler"):
-        simulate(robot, FeedForward(reduced), x0, SimulationOptions(duration=0.5, compiled=True))

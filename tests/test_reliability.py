@@ -362,3 +362,77 @@ def test_a_broken_compiled_route_falls_back_with_one_warning(tmp_path, fault):
 def test_help_says_where_the_cache_lives():
     proc = run_cli("--help", env={"BUTTERFLY_ROBOT_CACHE": "/some/where"})
     assert "/some/where" in proc.stdout
+
+
+def test_without_a_compiler_the_default_runs_interpreted(robot, reduced, monkeypatch, tmp_path):
+    # Runs on every machine: it only pretends there is no compiler.
+    from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+
+    """compiled=None falls back to CasADi's virtual machine and SciPy when no C compiler
+    is found; compiled=True then says what is missing."""
+    monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
+    monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "empty-cache"))
+    x0 = on_constraint(reduced, 0.0, 4.3)
+    res = simulate(
+        robot, FeedForward(reduced), x0, SimulationOptions(duration=0.5), reduced=reduced
+    )
+    assert res.success and res.metadata["solver"]["route"] == "scipy DOP853"
+    with pytest.raises(RuntimeError, match="no C compiler"):
+        simulate(robot, FeedForward(reduced), x0, SimulationOptions(duration=0.5, compiled=True))
+
+
+def test_an_unwritable_target_is_one_line_and_exit_3(tmp_path, monkeypatch, capsys):
+    """A read-only or full file system (simulated: root ignores permission bits) ends
+    in one line and exit code 3, before any work."""
+    import errno
+
+    import butterfly_robot.io as bio
+
+    def refuse(*a, **k):
+        raise OSError(errno.EROFS, "Read-only file system", str(tmp_path))
+
+    monkeypatch.setattr(bio.tempfile, "mkdtemp", refuse)
+    assert main(["reproduce", "--quick", "--out", str(tmp_path / "r")]) == 3
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0 and "Read-only file system" in err
+
+
+def test_animate_draws_the_robot_the_run_was_made_on(tmp_path, capsys):
+    """A run on a circle is drawn as a circle, from its own recorded parameters."""
+    from butterfly_robot.config import RobotConfig
+    from butterfly_robot.simulation import SimulationResult
+
+    cfg = tmp_path / "circle.toml"
+    cfg.write_text('[frame]\nshape = "circle"\nradius = 0.1\n[vhc]\nc = 0.0\n')
+    out = tmp_path / "run"
+    assert main(["simulate", "--config", str(cfg), "--duration", "0.2", "--out", str(out)]) == 0
+    run = SimulationResult.load(out / "run.json")
+    assert RobotConfig.from_dict(run.metadata["parameters"]).params.shape.name == "circle"
+    assert main(["animate", "--run", str(out / "run.json"), "--out", str(tmp_path / "a.html")]) == 0
+    # With a --config of another robot the call is refused, not drawn wrong.
+    rc = main(
+        [
+            "animate",
+            "--run",
+            str(out / "run.json"),
+            "--config",
+            str(tmp_path / "b.toml"),
+            "--out",
+            str(tmp_path / "b.html"),
+        ]
+    )
+    assert rc == 2
+    (tmp_path / "b.toml").write_text("[ball]\nmass = 0.003\n")
+    rc = main(
+        [
+            "animate",
+            "--run",
+            str(out / "run.json"),
+            "--config",
+            str(tmp_path / "b.toml"),
+            "--out",
+            str(tmp_path / "b.html"),
+        ]
+    )
+    assert rc == 2 and "another robot" in capsys.readouterr().err
