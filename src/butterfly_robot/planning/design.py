@@ -224,9 +224,7 @@ def evaluate_design(
     except ConvergenceError:
         return metrics, None
     fn = orbit.normal_force
-    friction = (
-        periodic_peak(np.abs(orbit.friction_force) / fn) if np.all(fn > 0) else math.inf
-    )
+    friction = periodic_peak(np.abs(orbit.friction_force) / fn) if np.all(fn > 0) else math.inf
     metrics.update(
         peak_speed=periodic_peak(orbit.varphi_dot),
         speed_min=-periodic_peak(-orbit.varphi_dot),
