@@ -32,6 +32,12 @@ def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_frictio
     assert lo <= c <= hi
     thesis = nominal_orbit(ReducedDynamics(robot.dynamics, SineVHC(0.49)), 0.0, 4.3)
     assert res.value <= thesis.friction_coefficient_required
+    # The README's optimum (c = 0.4442, launch 5.001 rad/s, mu 0.137), reached on the
+    # optimizer's tolerance: within 2e-3 in c, 1e-2 rad/s in launch, 1 % in mu.
+    assert res.converged
+    assert c == pytest.approx(0.4442, abs=2e-3)
+    assert res.launch_speed == pytest.approx(5.001, abs=1e-2)
+    assert res.value == pytest.approx(0.137, rel=1e-2)
 
 
 @pytest.mark.slow
@@ -83,14 +89,16 @@ def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
             "--objective",
             "torque",
             "--json",
-            "--max-evaluations",
-            "40",
             "--export",
             str(out),
         ]
     )
     data = json.loads(capsys.readouterr().out)
-    assert rc == 0 and data["success"]
+    assert rc == 0 and data["success"] and data["converged"]
+    # The README's least-torque design: c = 0.3398, launch 6.646 rad/s, 6.6 mN m.
+    assert data["vhc"]["c"] == pytest.approx(0.3398, abs=2e-3)
+    assert data["launch_speed_rad_s"] == pytest.approx(6.646, abs=2e-2)
+    assert data["metrics"]["torque"] == pytest.approx(6.64e-3, rel=1e-2)
     cfg = load_config(out)
     assert cfg.vhc.c == pytest.approx(data["vhc"]["c"])
     assert main(["plan", "--config", str(out), "--json"]) == 0

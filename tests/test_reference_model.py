@@ -70,3 +70,13 @@ def test_bench_cli_json(capsys):
     assert data["open_loop_5s_ms"]["first_period_agreement_rad"] < 1e-4
     assert data["rhs_us"]["package"] > 0 and data["rhs_us"]["reference"] > 0
     assert data["batch"]["runs"] == 2 and data["batch"]["success_rate"] == 1.0
+
+
+def test_the_reference_ships_with_the_package():
+    """`bench` needs the reference: it is part of the package, not of the repository."""
+    from pathlib import Path
+
+    import butterfly_robot
+
+    ref = Path(load_reference().__file__).resolve()
+    assert ref.is_relative_to(Path(butterfly_robot.__file__).resolve().parent)

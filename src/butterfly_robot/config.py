@@ -67,7 +67,7 @@ LAUNCH_VARPHI_MAX = 2 * math.pi
 LAUNCH_SPEED_MAX = 200.0
 #: Bounds of the controller weights: the periodic Riccati equation of ratios q/r beyond
 #: these is too stiff to integrate in reasonable time (and such gains saturate the motor).
-WEIGHT_RATIO_MAX = 1e6
+WEIGHT_RATIO_MAX = 1e4
 R_MIN, R_MAX = 1e-6, 1e6
 
 
