@@ -13,6 +13,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from butterfly_robot.cli.main import main
@@ -436,3 +437,74 @@ def test_animate_draws_the_robot_the_run_was_made_on(tmp_path, capsys):
         ]
     )
     assert rc == 2 and "another robot" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- nonsense
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "--rtol", "1"], r"`rtol` must be a finite number >= 1e-13 and <= 0.001"),
+        (["simulate", "--duration", "1e9"], r"samples is more than 1e\+06"),
+        (["simulate", "--mu", "-1"], r"`mu` must be a finite number >= 0"),
+        (
+            ["simulate", "--controller", "stabilizing", "--realistic", "--mu", "nan"],
+            r"`mu` \(--mu\) must be a finite number >= 0, got nan",
+        ),
+        (
+            ["simulate", "--controller", "stabilizing", "--realistic", "--rtol", "1e-6"],
+            r"--rtol sets the ideal loop's integrator",
+        ),
+        (
+            ["simulate", "--controller", "stabilizing", "--realistic", "--torque-limit", "0.05"],
+            r"use --saturation NM",
+        ),
+        (
+            ["simulate", "--controller", "stabilizing", "--realistic", "--mismatch", "0.7"],
+            r"`loop.mismatch_ball_mass` \(--mismatch\) must be a finite number > -0.5",
+        ),
+        (
+            ["simulate", "--controller", "stabilizing", "--camera-rate", "-3"],
+            r"`camera_rate` \(`loop.camera_rate_hz`, --camera-rate\)",
+        ),
+        (["plan", "--points", "2"], r"`points` must be a whole number >= 51"),
+        (["analyze-vhc", "--points", "100000000"], r"`points` must be a whole number >= 2 and"),
+    ],
+)
+def test_nonsense_is_refused_with_the_setting_named(capsys, argv, message):
+    import re
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+
+
+def test_the_realistic_loop_honours_no_contact_check():
+    """--no-contact-check reaches the sampled loop: a run that loses contact goes on."""
+    from butterfly_robot.config import load_config
+    from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.simulation.closed_loop import LoopOptions, simulate_closed_loop
+
+    stab = stabilizer_from_config(load_config(None))
+    x0 = on_constraint(stab.reduced, 0.0, 4.3)
+    x0 = on_constraint(stab.reduced, 0.0, 14.0)  # too fast: the orbit leaves the frame
+    kw = {"duration": 1.0}
+    lost = simulate_closed_loop(stab.robot, stab.controller, x0, LoopOptions(**kw))
+    kept = simulate_closed_loop(
+        stab.robot, stab.controller, x0, LoopOptions(check_contact=False, **kw)
+    )
+    assert lost.status == "contact_lost" and np.min(lost.normal_force) <= 0
+    assert kept.status == "completed" and np.min(kept.normal_force) <= 0
+
+
+def test_options_name_their_argument_and_take_numpy_scalars():
+    from butterfly_robot.simulation import SimulationOptions
+
+    with pytest.raises(ValueError, match=r"`mu` must be a finite number >= 0, got '0.5'"):
+        SimulationOptions(mu="0.5")
+    with pytest.raises(ValueError, match=r"`method` must be one of DOP853"):
+        SimulationOptions(method="Euler")
+    opts = SimulationOptions(duration=np.float32(4.0), rtol=np.float64(1e-8))
+    assert opts.duration == 4.0 and type(opts.duration) is float
