@@ -496,7 +496,9 @@ def test_the_realistic_loop_honours_no_contact_check():
         stab.robot, stab.controller, x0, LoopOptions(check_contact=False, **kw)
     )
     assert lost.status == "contact_lost" and np.min(lost.normal_force) <= 0
-    assert kept.status == "completed" and np.min(kept.normal_force) <= 0
+    # Without the check the run goes on past F_n <= 0 (until the state diverges).
+    assert kept.status in ("completed", "failed")
+    assert kept.t[-1] > lost.t[-1]
 
 
 def test_options_name_their_argument_and_take_numpy_scalars():

@@ -460,9 +460,13 @@ def simulate_closed_loop(
     ts = np.array(rec.t)
     states = np.array(rec.xi)
     states[:, 1] = np.array(rec.varphi)
-    xi_nominal = states.copy()
-    xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(states[:, 1])
-    x_perp = controller.transverse_internal(xi_nominal)
+    # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
+    finite = np.all(np.isfinite(states), axis=1)
+    x_perp = np.full((len(states), 3), math.nan)
+    if np.any(finite):
+        xi_nominal = states[finite].copy()
+        xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(xi_nominal[:, 1])
+        x_perp[finite] = controller.transverse_internal(xi_nominal)
     last_second = ts >= ts[-1] - 1.0
     meta = {
         "package_version": __version__,
