@@ -8,6 +8,7 @@ Layout (units SI, every key optional; defaults are the thesis' Table 4.1)::
     [vhc]         family = "sine" | "fourier" | "atan", family keys
     [launch]      varphi, varphi_dot
     [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights)
+    [hold]        y_rad, y_dot_rad_s, i_fraction, saturation_fraction  (when a run is "held")
     [loop]        realistic-loop parts, each switched on by its key
 
 If ``ball.mass`` or ``ball.radius`` is given without ``ball.inertia`` the inertia
@@ -32,7 +33,14 @@ from butterfly_robot.model.parameters import BallParameters, RobotParameters, th
 from butterfly_robot.model.shapes import shape_from_config
 from butterfly_robot.planning.vhc import VHC, SineVHC, vhc_from_config
 
-__all__ = ["ControlSettings", "LaunchState", "RobotConfig", "load_config", "save_config"]
+__all__ = [
+    "ControlSettings",
+    "HoldTolerance",
+    "LaunchState",
+    "RobotConfig",
+    "load_config",
+    "save_config",
+]
 
 _TABLES: dict[str, tuple[str, ...]] = {
     "ball": ("mass", "radius", "half_gap", "inertia"),
@@ -41,6 +49,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "vhc": ("family", "c", "coefficients", "k0", "k"),
     "launch": ("varphi", "varphi_dot"),
     "control": ("q", "r"),
+    "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
     # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
     "loop": (
         "control_rate_hz",
@@ -124,6 +133,56 @@ class ControlSettings:
 
 
 @dataclass(frozen=True)
+class HoldTolerance:
+    """When a run counts as ``held`` (the ``[hold]`` table of a config).
+
+    Parameters
+    ----------
+    y : float
+        Largest ``|theta - Theta(varphi)|`` over the last period (rad).
+    y_dot : float
+        Largest ``|y_dot|`` over the last period (rad/s).
+    i_fraction : float
+        Largest ``|I|`` over the last period, as a fraction of the orbit's largest
+        ``varphi_dot^2``.
+    saturation_fraction : float
+        Largest fraction of the run with ``|u|`` on the torque limit.
+    """
+
+    y: float = 0.01
+    y_dot: float = 0.1
+    i_fraction: float = 0.02
+    saturation_fraction: float = 0.05
+
+    def __post_init__(self) -> None:
+        for key, cfg_key in (
+            ("y", "y_rad"),
+            ("y_dot", "y_dot_rad_s"),
+            ("i_fraction", "i_fraction"),
+            ("saturation_fraction", "saturation_fraction"),
+        ):
+            v = real(f"hold.{cfg_key}", getattr(self, key), lo=0.0, lo_open=True)
+            object.__setattr__(self, key, v)
+        if self.saturation_fraction > 1:
+            raise ConfigError(
+                f"`hold.saturation_fraction` must be <= 1, got {self.saturation_fraction!r}"
+            )
+
+    @classmethod
+    def from_config(cls, table: dict[str, Any]) -> HoldTolerance:
+        keys = {"y_rad": "y", "y_dot_rad_s": "y_dot"}
+        return cls(**{keys.get(k, k): v for k, v in table.items()})
+
+    def to_config(self) -> dict[str, float]:
+        return {
+            "y_rad": self.y,
+            "y_dot_rad_s": self.y_dot,
+            "i_fraction": self.i_fraction,
+            "saturation_fraction": self.saturation_fraction,
+        }
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """A whole study configuration.
 
@@ -144,6 +203,7 @@ class RobotConfig:
     launch: LaunchState = field(default_factory=LaunchState)
     control: ControlSettings = field(default_factory=ControlSettings)
     loop: dict[str, Any] = field(default_factory=dict)
+    hold: HoldTolerance = field(default_factory=HoldTolerance)
     notes: tuple[str, ...] = ()
 
     @classmethod
@@ -198,6 +258,7 @@ class RobotConfig:
         vhc = vhc_from_config(dict(data.get("vhc", {})))
         launch = LaunchState(**data.get("launch", {}))
         control = ControlSettings(**data.get("control", {}))
+        hold = HoldTolerance.from_config(dict(data.get("hold", {})))
         loop = dict(data.get("loop", {}))
         for key, value in loop.items():
             if key in _LOOP_INTEGERS:
@@ -205,7 +266,13 @@ class RobotConfig:
             else:
                 loop[key] = real(f"loop.{key}", value)
         return cls(
-            params=params, vhc=vhc, launch=launch, control=control, loop=loop, notes=tuple(notes)
+            params=params,
+            vhc=vhc,
+            launch=launch,
+            control=control,
+            loop=loop,
+            hold=hold,
+            notes=tuple(notes),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -215,6 +282,7 @@ class RobotConfig:
             "vhc": self.vhc.to_config(),
             "launch": {"varphi": self.launch.varphi, "varphi_dot": self.launch.varphi_dot},
             "control": {"q": list(self.control.q), "r": self.control.r},
+            "hold": self.hold.to_config(),
             **({"loop": dict(self.loop)} if self.loop else {}),
         }
 

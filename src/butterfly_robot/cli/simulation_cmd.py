@@ -7,6 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from butterfly_robot.cli._output import Progress, print_summary
 
 CONTROLLERS = ("none", "feedforward", "stabilizing")
@@ -113,13 +115,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         result = simulate(robot, controller, x0, sim_opts, reduced=reduced)
     if progress is not None:
         progress.close()
+    from butterfly_robot.simulation.verdict import judge, with_verdict
+
+    limit = opts.torque_limit if sampled else sim_opts.torque_limit
+    verdict = judge(
+        result, reduced, (cfg.launch.varphi, cfg.launch.varphi_dot), cfg.hold, torque_limit=limit
+    )
+    result = with_verdict(result, verdict)
     summary = result.summary()
     summary.pop("events")
-    if args.controller == "stabilizing":
+    if args.controller == "stabilizing" and np.all(np.isfinite(result.states[-1])):
         xi = robot.dynamics.to_internal(result.states[-1])
         summary["transverse_error_final"] = stab.controller.transverse_internal(xi).tolist()
-        if "rolled_one_way" in result.metadata:
-            summary["rolled_one_way"] = result.metadata["rolled_one_way"]
     if args.out:
 
         def write(folder: Path) -> None:
@@ -129,7 +136,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print_summary(summary, args.json)
     if args.out and not args.json:
         print(f"wrote {args.out}/run.csv, run.npz, run.json")
-    return 0 if result.success else 1
+    # Exit 0 only when the orbit was held: a run that "completed" off the orbit is no success.
+    return 0 if verdict.held else 1
 
 
 def _cmd_stabilize(args: argparse.Namespace) -> int:

@@ -46,7 +46,6 @@ def _run_summary(r: Any) -> dict[str, Any] | None:
     s = r.summary()
     s.pop("events", None)
     s.pop("wall_time_s", None)
-    s["rolled_one_way"] = r.metadata.get("rolled_one_way")
     return s
 
 
@@ -182,7 +181,15 @@ def _key_numbers(s: dict[str, Any]) -> list[tuple[str, Any]]:
         ("largest Floquet multiplier", (s["stabilize"] or {}).get("floquet_abs_max")),
         ("ideal stabilized run", (s["stabilized"] or {}).get("status")),
         ("realistic run", (s["realistic"] or {}).get("message")),
-        ("robustness success rate", (s["robustness"] or {}).get("success_rate")),
+        ("ideal stabilized run: verdict", (s["stabilized"] or {}).get("verdict")),
+        ("realistic run: verdict", (s["realistic"] or {}).get("verdict")),
+        ("robustness: share of runs held", (s["robustness"] or {}).get("success_rate")),
+        (
+            "robustness: runs per verdict",
+            ", ".join(
+                f"{k} {v}" for k, v in ((s["robustness"] or {}).get("verdicts") or {}).items()
+            ),
+        ),
     ]
     return rows
 

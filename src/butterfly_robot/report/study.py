@@ -53,6 +53,7 @@ from butterfly_robot.simulation import (
 )
 from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
 from butterfly_robot.simulation.robustness import RobustnessResult, RobustnessSpec, run_robustness
+from butterfly_robot.simulation.verdict import judge, with_verdict
 
 __all__ = ["STEPS", "Study", "run_study"]
 
@@ -271,6 +272,17 @@ def run_study(
         spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
         robust = run_robustness(config, spec)
     step(None)
+    # Every run carries its verdict (held, rolled_back, ...) into the summary and files.
+    launch = (config.launch.varphi, config.launch.varphi_dot)
+
+    def judged(run: Any, limit: float | None = None) -> Any:
+        if run is None:
+            return None
+        return with_verdict(run, judge(run, reduced, launch, config.hold, torque_limit=limit))
+
+    open_loop = judged(open_loop)
+    stabilized = judged(stabilized)
+    realistic = judged(realistic, opts.torque_limit if realistic is not None else None)
     return Study(
         config=config,
         quick=quick,

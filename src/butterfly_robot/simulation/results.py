@@ -160,6 +160,7 @@ class SimulationResult:
             "vhc_error_final_rad": float(self.vhc_error[-1]),
             "rhs_evaluations": self.rhs_evaluations,
             "wall_time_s": self.wall_time,
+            **self.metadata.get("verdict", {}),
             "events": [e.to_dict() for e in self.events],
         }
 

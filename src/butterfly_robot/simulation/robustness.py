@@ -14,8 +14,10 @@ in one of three loops (``loop``):
   every plant would be a separately compiled model). This is the fast one (batch
   studies of initial errors: about 100 runs of 20 s per second and core).
 
-A run succeeds if it completes without losing contact or slipping and the ball rolls
-one way throughout.
+A run succeeds if its verdict is ``held`` (:mod:`butterfly_robot.simulation.verdict`):
+it completes without losing contact or slipping, the ball rolls one way throughout,
+the torque does not sit on its limit, and over the last period the transverse error
+is within the config's ``[hold]`` tolerances. ``verdicts()`` counts the runs per verdict.
 
 Runs go through a :class:`concurrent.futures.Executor` (default: a process pool on the
 local cores). Pass any other, e.g. Dask's ``Client(...).get_executor()``, to run on a cluster;
@@ -92,10 +94,12 @@ class RobustnessRun:
     t_end: float
     transverse_error_final: tuple[float, float, float]
     mu_required: float
+    verdict: str
 
     @property
     def success(self) -> bool:
-        return self.status == "completed" and self.rolled_one_way
+        """The run held the orbit (:mod:`butterfly_robot.simulation.verdict`)."""
+        return self.verdict == "held"
 
 
 @dataclass(frozen=True)
@@ -110,8 +114,10 @@ class RobustnessResult:
         return sum(r.success for r in self.runs) / len(self.runs)
 
     def final_error_percentiles(self, q: tuple[float, ...] = (50, 90, 99)) -> dict[str, Any]:
-        """Percentiles of ``|y|``, ``|y_dot|``, ``|I|`` at the end of the successful runs."""
-        ok = np.array([np.abs(r.transverse_error_final) for r in self.runs if r.success])
+        """Percentiles of ``|y|``, ``|y_dot|``, ``|I|`` at the end of the completed runs."""
+        ok = np.array(
+            [np.abs(r.transverse_error_final) for r in self.runs if r.status == "completed"]
+        )
         if ok.size == 0:
             return {}
         return {
@@ -125,19 +131,22 @@ class RobustnessResult:
             for p in q
         }
 
+    def verdicts(self) -> dict[str, int]:
+        """Runs per verdict (the order of :data:`butterfly_robot.simulation.verdict.VERDICTS`)."""
+        from butterfly_robot.simulation.verdict import VERDICTS
+
+        counts = {v: sum(r.verdict == v for r in self.runs) for v in VERDICTS}
+        return {v: n for v, n in counts.items() if n}
+
     def failures(self) -> dict[str, int]:
-        """Failed runs by cause (``stopped_rolling``: completed, but varphi_dot changed sign)."""
-        out: dict[str, int] = {}
-        for r in self.runs:
-            if not r.success:
-                cause = "stopped_rolling" if r.status == "completed" else r.status
-                out[cause] = out.get(cause, 0) + 1
-        return out
+        """Runs that did not hold the orbit, by verdict."""
+        return {v: n for v, n in self.verdicts().items() if v != "held"}
 
     def summary(self) -> dict[str, Any]:
         return {
             "runs": len(self.runs),
             "success_rate": self.success_rate,
+            "verdicts": self.verdicts(),
             "failures": self.failures(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
             "mu_required_p99": float(np.percentile([r.mu_required for r in self.runs], 99)),
@@ -190,6 +199,12 @@ def _one_run(
         res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
         rolled = bool(res.metadata["rolled_one_way"])
         x_perp_end = res.metadata["transverse_error_final"]
+    from butterfly_robot.simulation.verdict import judge
+
+    limit = None if spec.loop == "continuous" else opts.torque_limit
+    verdict = judge(
+        res, stab.reduced, (cfg.launch.varphi, cfg.launch.varphi_dot), cfg.hold, torque_limit=limit
+    )
     y, y_dot, big_i = (float(v) for v in x_perp_end)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu_req = float(np.max(np.abs(res.friction_force) / res.normal_force))
@@ -203,6 +218,7 @@ def _one_run(
         t_end=res.t_end,
         transverse_error_final=(y, y_dot, big_i),
         mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
+        verdict=verdict.verdict,
     )
 
 
