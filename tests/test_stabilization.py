@@ -227,19 +227,22 @@ def test_robustness_statistics_from_runs():
         RobustnessSpec,
     )
 
-    def run(i, status, one_way, err):
+    def run(i, status, one_way, err, verdict):
         return RobustnessRun(
-            i, 0.0, 0.0, (0.0, 0.0, 0.0), status, one_way, 1.0, (err, err, err), 0.2
+            i, 0.0, 0.0, (0.0, 0.0, 0.0), status, one_way, 1.0, (err, err, err), 0.2, verdict
         )
 
     runs = (
-        run(0, "completed", True, 1e-3),
-        run(1, "completed", True, 3e-3),
-        run(2, "slipped", True, 0.5),
-        run(3, "completed", False, 0.1),
+        run(0, "completed", True, 1e-3, "held"),
+        run(1, "completed", True, 3e-3, "held"),
+        run(2, "slipped", True, 0.5, "slipped"),
+        run(3, "completed", False, 0.1, "rolled_back"),
+        run(4, "completed", True, 0.02, "completed_not_held"),
     )
-    res = RobustnessResult(RobustnessSpec(runs=4), runs)
-    assert res.success_rate == 0.5
-    assert res.failures() == {"slipped": 1, "stopped_rolling": 1}
+    res = RobustnessResult(RobustnessSpec(runs=5), runs)
+    # Success means held: a run that completed off the orbit does not count.
+    assert res.success_rate == 0.4
+    assert res.verdicts() == {"slipped": 1, "rolled_back": 1, "completed_not_held": 1, "held": 2}
+    assert res.failures() == {"slipped": 1, "rolled_back": 1, "completed_not_held": 1}
     p50 = res.final_error_percentiles((50,))["p50"]["y_rad"]
-    assert p50 == pytest.approx(2e-3)  # only successful runs count
+    assert p50 == pytest.approx((3e-3 + 0.02) / 2)  # the median of the 4 completed runs
