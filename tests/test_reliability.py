@@ -270,23 +270,16 @@ def run_cli(*args: str, env: dict[str, str] | None = None, **kw) -> subprocess.C
 
 
 def test_closed_pipe_is_quiet_and_exits_141():
+    """The reader is gone before the command prints (as `plan | head -1` can be): exit
+    141 and no traceback. The read end is closed first, so the write always fails."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
     proc = subprocess.run(
-        f"{sys.executable} -m butterfly_robot.cli.main plan | head -c 1",
-        shell=True,
-        capture_output=True,
-        text=True,
-        executable="/bin/bash",
-        env={**os.environ, "PIPESTATUS_CHECK": "1"},
+        [*CLI, "plan"], stdout=write_end, stderr=subprocess.PIPE, text=True, check=False
     )
-    assert proc.stdout == "a"
-    assert "Traceback" not in proc.stderr
-    script = (
-        f"{sys.executable} -m butterfly_robot.cli.main plan | head -c 1 >/dev/null; "
-        'echo "${PIPESTATUS[0]}"'
-    )
-    rc = subprocess.run(script, shell=True, capture_output=True, text=True, executable="/bin/bash")
-    assert rc.stdout.strip() == "141"
-    assert "Traceback" not in rc.stderr
+    os.close(write_end)
+    assert proc.returncode == 141
+    assert proc.stderr == ""
 
 
 def test_ctrl_c_ends_promptly_with_130(tmp_path):
