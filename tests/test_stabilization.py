@@ -207,6 +207,24 @@ def test_robustness_study():
     assert rolled_on >= 19, res.summary()
 
 
+def test_config_loop_and_control_tables(tmp_path):
+    from butterfly_robot import load_config
+    from butterfly_robot.simulation.closed_loop import loop_options
+
+    p = tmp_path / "c.toml"
+    p.write_text(
+        "[control]\nq = [5.0, 1.0, 2.0]\nr = 2.0\n"
+        "[loop]\ncamera_rate_hz = 60\nmismatch_ball_mass = 0.1\n"
+    )
+    cfg = load_config(p)
+    assert cfg.control.q == (5.0, 1.0, 2.0) and cfg.control.r == 2.0
+    opts = loop_options(cfg.loop)
+    assert opts.camera_rate == 60 and opts.mismatch.ball_mass == 0.1
+    assert opts.torque_limit is None  # parts not named stay off
+    assert loop_options(cfg.loop, realistic=True).torque_limit == 0.1
+    assert RobotConfig.from_dict(cfg.to_dict()).loop == cfg.loop
+
+
 def test_robustness_statistics_from_runs():
     from butterfly_robot.simulation.robustness import (
         RobustnessResult,
