@@ -54,8 +54,12 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Compiler flags: optimized, position independent, strict IEEE arithmetic (no -ffast-math).
-CFLAGS = ("-O2", "-shared", "-fPIC")
+#: Compiler flags: optimized, position independent, strict IEEE arithmetic (no
+#: -ffast-math), and no fused multiply-add contraction: GCC contracts ``a*b + c`` by
+#: default where the CPU has FMA (aarch64, -march=native), which rounds differently
+#: from CasADi's virtual machine and from NumPy. Without it the two routes agree
+#: bit for bit (tested) on every machine, not only on those without FMA.
+CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
 
 class CompiledRouteWarning(RuntimeWarning):

@@ -32,6 +32,10 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         print_json(summary)
         return
     for k, v in summary.items():
+        if isinstance(v, dict):
+            v = ", ".join(
+                f"{kk} {vv:.3g}" if isinstance(vv, float) else f"{kk} {vv}" for kk, vv in v.items()
+            )
         print(f"  {k:<34} {v:.6g}" if isinstance(v, float) else f"  {k:<34} {v}")
 
 
