@@ -50,6 +50,8 @@ VALIDATION_POINTS = 4096
 CLOSURE_RTOL = 1e-9
 #: Newton iterations allowed when inverting g.
 NEWTON_MAX_ITER = 60
+#: Points of the table of g that gives Newton its start (over [-pi, 3 pi]).
+INVERSE_TABLE_POINTS = 4097
 
 
 def _cross(a: Any, b: Any) -> Any:
@@ -292,7 +294,10 @@ class Geometry:
         # |g(phi) - phi| < pi/2 because the atan2 term has a positive second argument.
         lo = target - np.pi / 2
         hi = target + np.pi / 2
-        x = target.copy()
+        # Start from the interpolated inverse of a table of g (error about 1e-6 rad), so
+        # Newton needs two or three steps instead of a dozen from phi = varphi.
+        grid_phi, grid_varphi = self._inverse_table()
+        x = np.interp(target, grid_varphi, grid_phi)
         for _ in range(NEWTON_MAX_ITER):
             gv, gp = (np.asarray(a).reshape(-1) for a in self._f_g(x.reshape(1, -1)))
             f = gv - target
@@ -300,9 +305,13 @@ class Geometry:
             hi = np.where(f > 0, x, hi)
             step = f / gp
             x_new = x - step
-            outside = (x_new <= lo) | (x_new >= hi) | ~np.isfinite(x_new)
+            # Strict: a converged point whose step rounds to zero sits on its own bracket
+            # end, and must not be sent to the middle of the bracket.
+            outside = (x_new < lo) | (x_new > hi) | ~np.isfinite(x_new)
             x_new = np.where(outside, 0.5 * (lo + hi), x_new)
-            done = np.abs(x_new - x) <= 4e-16 * np.maximum(1.0, np.abs(x))
+            # A few ulp: at the root, rounding in g makes the Newton step flicker by
+            # one or two ulp, and a stricter test only waits for the bracket to close.
+            done = np.abs(x_new - x) <= 4 * np.spacing(np.maximum(1.0, np.abs(x)))
             x = x_new
             if np.all(done):
                 break
@@ -312,6 +321,16 @@ class Geometry:
                 "(call Geometry.validate())?"
             )
         return (x + 2 * np.pi * turns.reshape(-1)).reshape(v.shape)
+
+    def _inverse_table(self) -> tuple[FloatArray, FloatArray]:
+        # Built once per geometry; g is increasing on a validated frame.
+        table = getattr(self, "_g_table", None)
+        if table is None:
+            phi = np.linspace(-np.pi, 3 * np.pi, INVERSE_TABLE_POINTS)
+            varphi = np.asarray(self._f_g(phi.reshape(1, -1))[0]).reshape(-1)
+            table = (phi, varphi)
+            self._g_table = table
+        return table
 
     # -- the common assumption ---------------------------------------------------------
     def assumed_ball_centre(self, varphi: ArrayLike) -> FloatArray:
