@@ -245,3 +245,25 @@ def test_export_csv_round_trip(reduced, tmp_path):
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(data[:, 5], orbit.u)
     np.testing.assert_array_equal(data[:, 6], orbit.normal_force)
+
+
+def test_plan_names_the_hardware_limit_it_breaks(tmp_path, capsys):
+    """The thesis' orbit needs 0.0514 N m and mu 0.362: on a robot with a 0.03 N m motor
+    and mu 0.4 (minus the 0.1 margin) both limits are named, with their ratios, and
+    `plan` exits 1."""
+    import json
+
+    from butterfly_robot.cli.main import main
+
+    cfg = tmp_path / "weak.toml"
+    cfg.write_text("[hardware]\ntorque_limit_Nm = 0.03\nfriction_coefficient = 0.4\n")
+    assert main(["plan", "--config", str(cfg), "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    assert data["within_hardware_limits"] is False
+    broken = {b["limit"].split()[0]: b for b in data["limits_broken"]}
+    assert broken["torque"]["ratio"] == pytest.approx(data["torque_peak_Nm"] / 0.03)
+    assert broken["friction"]["allowed"] == pytest.approx(0.3)
+    assert "torque (hardware.torque_limit_Nm): needs 0.05144 N m, 1.71 times" in data["message"]
+    # The defaults (0.1 N m, mu 0.6 with a 0.1 margin) hold the thesis' orbit.
+    assert main(["plan", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["limits_broken"] == []

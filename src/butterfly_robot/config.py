@@ -9,6 +9,7 @@ Layout (units SI, every key optional; defaults are the thesis' Table 4.1)::
     [launch]      varphi, varphi_dot
     [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights)
     [hold]        y_rad, y_dot_rad_s, i_fraction, saturation_fraction  (when a run is "held")
+    [hardware]    torque_limit_Nm, friction_coefficient, friction_margin, speed_limit_rad_s
     [loop]        realistic-loop parts, each switched on by its key
 
 If ``ball.mass`` or ``ball.radius`` is given without ``ball.inertia`` the inertia
@@ -35,6 +36,7 @@ from butterfly_robot.planning.vhc import VHC, SineVHC, vhc_from_config
 
 __all__ = [
     "ControlSettings",
+    "HardwareLimits",
     "HoldTolerance",
     "LaunchState",
     "RobotConfig",
@@ -50,6 +52,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "launch": ("varphi", "varphi_dot"),
     "control": ("q", "r"),
     "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
+    "hardware": ("torque_limit_Nm", "friction_coefficient", "friction_margin", "speed_limit_rad_s"),
     # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
     "loop": (
         "control_rate_hz",
@@ -183,6 +186,58 @@ class HoldTolerance:
 
 
 @dataclass(frozen=True)
+class HardwareLimits:
+    """What the robot can give (the ``[hardware]`` table); plans are checked against it.
+
+    Parameters
+    ----------
+    torque_limit : float
+        Largest motor torque |u| (N m); ``torque_limit_Nm``, default 0.1.
+    friction_coefficient : float
+        Friction coefficient between ball and plates (-); default 0.6.
+    friction_margin : float
+        Required margin: an orbit may need at most ``friction_coefficient -
+        friction_margin`` (-); default 0.1.
+    speed_limit : float or None
+        Largest frame speed |theta_dot| of the motor (rad/s); ``speed_limit_rad_s``,
+        default none.
+    """
+
+    torque_limit: float = 0.1
+    friction_coefficient: float = 0.6
+    friction_margin: float = 0.1
+    speed_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        def num(key: str, cfg_key: str, **kw: Any) -> None:
+            v = getattr(self, key)
+            if v is not None:
+                object.__setattr__(self, key, real(f"hardware.{cfg_key}", v, **kw))
+
+        num("torque_limit", "torque_limit_Nm", lo=0.0, lo_open=True)
+        num("friction_coefficient", "friction_coefficient", lo=0.0, lo_open=True)
+        num(
+            "friction_margin", "friction_margin", lo=0.0, hi=self.friction_coefficient, hi_open=True
+        )
+        num("speed_limit", "speed_limit_rad_s", lo=0.0, lo_open=True)
+
+    @classmethod
+    def from_config(cls, table: dict[str, Any]) -> HardwareLimits:
+        keys = {"torque_limit_Nm": "torque_limit", "speed_limit_rad_s": "speed_limit"}
+        return cls(**{keys.get(k, k): v for k, v in table.items()})
+
+    def to_config(self) -> dict[str, float]:
+        out = {
+            "torque_limit_Nm": self.torque_limit,
+            "friction_coefficient": self.friction_coefficient,
+            "friction_margin": self.friction_margin,
+        }
+        if self.speed_limit is not None:
+            out["speed_limit_rad_s"] = self.speed_limit
+        return out
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """A whole study configuration.
 
@@ -204,6 +259,7 @@ class RobotConfig:
     control: ControlSettings = field(default_factory=ControlSettings)
     loop: dict[str, Any] = field(default_factory=dict)
     hold: HoldTolerance = field(default_factory=HoldTolerance)
+    hardware: HardwareLimits = field(default_factory=HardwareLimits)
     notes: tuple[str, ...] = ()
 
     @classmethod
@@ -259,6 +315,7 @@ class RobotConfig:
         launch = LaunchState(**data.get("launch", {}))
         control = ControlSettings(**data.get("control", {}))
         hold = HoldTolerance.from_config(dict(data.get("hold", {})))
+        hardware = HardwareLimits.from_config(dict(data.get("hardware", {})))
         loop = dict(data.get("loop", {}))
         for key, value in loop.items():
             if key in _LOOP_INTEGERS:
@@ -272,6 +329,7 @@ class RobotConfig:
             control=control,
             loop=loop,
             hold=hold,
+            hardware=hardware,
             notes=tuple(notes),
         )
 
@@ -283,6 +341,7 @@ class RobotConfig:
             "launch": {"varphi": self.launch.varphi, "varphi_dot": self.launch.varphi_dot},
             "control": {"q": list(self.control.q), "r": self.control.r},
             "hold": self.hold.to_config(),
+            "hardware": self.hardware.to_config(),
             **({"loop": dict(self.loop)} if self.loop else {}),
         }
 

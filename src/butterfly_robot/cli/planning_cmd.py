@@ -36,7 +36,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             for k, v in result.orbit.summary().items():
                 print(f"  {k:<32} {v:.6g}" if isinstance(v, float) else f"  {k:<32} {v}")
         print(result.message)
-    return 0 if result.orbit is not None else 1
+    # Exit 0 only for a motion this robot can run: on the frame and within [hardware].
+    return 0 if result.within_hardware else 1
 
 
 def _parse_range(text: str) -> tuple[float, float]:

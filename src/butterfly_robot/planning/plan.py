@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.feasibility import FeasibilityReport, analyze
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
@@ -13,7 +15,68 @@ from butterfly_robot.planning.reduced import ReducedDynamics
 if TYPE_CHECKING:  # the config module imports the VHC families from this package
     from butterfly_robot.config import RobotConfig
 
-__all__ = ["Plan", "plan"]
+__all__ = ["LimitBreach", "Plan", "hardware_breaches", "plan"]
+
+
+@dataclass(frozen=True)
+class LimitBreach:
+    """One hardware limit an orbit needs more than: ``needed`` against ``allowed``."""
+
+    limit: str
+    needed: float
+    allowed: float
+    unit: str
+
+    @property
+    def ratio(self) -> float:
+        return self.needed / self.allowed
+
+    def describe(self) -> str:
+        u = f" {self.unit}" if self.unit else ""
+        return (
+            f"{self.limit}: needs {self.needed:.4g}{u}, {self.ratio:.3g} times the "
+            f"{self.allowed:.4g}{u} allowed"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "limit": self.limit,
+            "needed": self.needed,
+            "allowed": self.allowed,
+            "unit": self.unit,
+            "ratio": self.ratio,
+        }
+
+
+def hardware_breaches(orbit: NominalOrbit, hardware: Any) -> tuple[LimitBreach, ...]:
+    """The limits of ``hardware`` (a :class:`~butterfly_robot.config.HardwareLimits`)
+    that the orbit needs more than: torque, friction (with its margin), frame speed."""
+    out = []
+    torque = float(np.max(np.abs(orbit.u)))
+    if torque > hardware.torque_limit:
+        out.append(
+            LimitBreach("torque (hardware.torque_limit_Nm)", torque, hardware.torque_limit, "N m")
+        )
+    mu_allowed = hardware.friction_coefficient - hardware.friction_margin
+    mu = orbit.friction_coefficient_required
+    if mu > mu_allowed:
+        out.append(
+            LimitBreach(
+                "friction (hardware.friction_coefficient - hardware.friction_margin)",
+                mu,
+                mu_allowed,
+                "",
+            )
+        )
+    if hardware.speed_limit is not None:
+        speed = float(np.max(np.abs(orbit.theta_dot)))
+        if speed > hardware.speed_limit:
+            out.append(
+                LimitBreach(
+                    "frame speed (hardware.speed_limit_rad_s)", speed, hardware.speed_limit, "rad/s"
+                )
+            )
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -29,6 +92,12 @@ class Plan:
     report: FeasibilityReport
     orbit: NominalOrbit | None
     message: str
+    breaches: tuple[LimitBreach, ...] = ()
+
+    @property
+    def within_hardware(self) -> bool:
+        """An orbit exists and needs no more than the ``[hardware]`` limits give."""
+        return self.orbit is not None and self.orbit.stays_on_frame and not self.breaches
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``butterfly-robot plan --json``."""
@@ -44,6 +113,9 @@ class Plan:
         else:
             out.update({"period_s": None, "stays_on_frame": False})
         out.update(self.report.to_dict())
+        out["hardware"] = self.config.hardware.to_config()
+        out["within_hardware_limits"] = self.within_hardware
+        out["limits_broken"] = [b.to_dict() for b in self.breaches]
         out["message"] = self.message
         return out
 
@@ -73,4 +145,7 @@ def plan(config: RobotConfig | None = None, points: int = 501) -> Plan:
         if orbit.stays_on_frame
         else ("rolls one way but the ball leaves the frame (F_n <= 0 on the orbit)")
     )
-    return Plan(cfg, robot, reduced, report, orbit, msg)
+    breaches = hardware_breaches(orbit, cfg.hardware) if orbit.stays_on_frame else ()
+    if breaches:
+        msg += "; but it breaks the hardware limits: " + "; ".join(b.describe() for b in breaches)
+    return Plan(cfg, robot, reduced, report, orbit, msg, breaches)
