@@ -404,31 +404,12 @@ def test_animate_draws_the_robot_the_run_was_made_on(tmp_path, capsys):
     run = SimulationResult.load(out / "run.json")
     assert RobotConfig.from_dict(run.metadata["parameters"]).params.shape.name == "circle"
     assert main(["animate", "--run", str(out / "run.json"), "--out", str(tmp_path / "a.html")]) == 0
-    # With a --config of another robot the call is refused, not drawn wrong.
-    rc = main(
-        [
-            "animate",
-            "--run",
-            str(out / "run.json"),
-            "--config",
-            str(tmp_path / "b.toml"),
-            "--out",
-            str(tmp_path / "b.html"),
-        ]
-    )
-    assert rc == 2
-    (tmp_path / "b.toml").write_text("[ball]\nmass = 0.003\n")
-    rc = main(
-        [
-            "animate",
-            "--run",
-            str(out / "run.json"),
-            "--config",
-            str(tmp_path / "b.toml"),
-            "--out",
-            str(tmp_path / "b.html"),
-        ]
-    )
+    # With a --config of another robot (or a missing one) the call is refused, not drawn.
+    other = tmp_path / "b.toml"
+    argv = ["animate", "--run", str(out / "run.json"), "--config", str(other)]
+    assert main([*argv, "--out", str(tmp_path / "b.html")]) == 2
+    other.write_text("[ball]\nmass = 0.003\n")
+    rc = main([*argv, "--out", str(tmp_path / "b.html")])
     assert rc == 2 and "another robot" in capsys.readouterr().err
 
 

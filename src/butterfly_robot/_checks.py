@@ -17,7 +17,7 @@ import numpy as np
 
 from butterfly_robot.errors import ConfigError
 
-__all__ = ["integer", "real"]
+__all__ = ["integer", "real", "run_switches"]
 
 
 def _allowed(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
@@ -85,3 +85,14 @@ def integer(
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         raise error(f"{who} must be {what}, got {value!r}")
     return int(v)
+
+
+def run_switches(options: Any) -> None:
+    """Check the switches every run's options share: ``check_contact`` (bool),
+    ``progress`` (callable or None) and ``compiled`` (True, False or None)."""
+    if not isinstance(options.check_contact, bool):
+        raise ValueError(f"`check_contact` must be True or False, got {options.check_contact!r}")
+    if options.progress is not None and not callable(options.progress):
+        raise ValueError(f"`progress` must be callable or None, got {options.progress!r}")
+    if options.compiled not in (None, True, False):
+        raise ValueError(f"`compiled` must be True, False or None, got {options.compiled!r}")

@@ -344,6 +344,17 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
+def _remove_tree_files(folder: Path, files: list[str], dirs: list[str]) -> None:
+    """Delete ``files`` (relative to ``folder``), then every folder left empty."""
+    for f in files:
+        (folder / f).unlink(missing_ok=True)
+    for d in [*sorted(dirs, key=lambda s: s.count("/"), reverse=True), "."]:
+        try:
+            (folder / d).rmdir()
+        except OSError:
+            pass  # not empty: something that is not ours stays
+
+
 def _remove_owned(folder: Path) -> list[str]:
     """Delete what the manifest of ``folder`` lists, then the emptied folders.
 
@@ -351,23 +362,9 @@ def _remove_owned(folder: Path) -> list[str]:
     """
     listed = _read_manifest(folder) or set()
     files, dirs = _tree(folder)
-    left = []
-    for f in files:
-        if f in listed:
-            (folder / f).unlink(missing_ok=True)
-        elif f != MANIFEST:
-            left.append(f)
-    if not left:
-        (folder / MANIFEST).unlink(missing_ok=True)
-    for d in sorted(dirs, key=lambda s: s.count("/"), reverse=True):
-        try:
-            (folder / d).rmdir()
-        except OSError:
-            pass
-    try:
-        folder.rmdir()
-    except OSError:
-        pass
+    left = [f for f in files if f not in listed and f != MANIFEST]
+    ours = [f for f in files if f in listed] + ([] if left else [MANIFEST])
+    _remove_tree_files(folder, ours, dirs)
     return left
 
 
@@ -436,15 +433,4 @@ def write_folder(
 
 def _remove_owned_or_all(tmp: Path) -> None:
     """Remove a temporary folder the package made and filled itself (no manifest yet)."""
-    files, dirs = _tree(tmp)
-    for f in files:
-        (tmp / f).unlink(missing_ok=True)
-    for d in sorted(dirs, key=lambda s: s.count("/"), reverse=True):
-        try:
-            (tmp / d).rmdir()
-        except OSError:
-            pass
-    try:
-        tmp.rmdir()
-    except OSError:
-        pass
+    _remove_tree_files(tmp, *_tree(tmp))

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from butterfly_robot._checks import integer, real
+from butterfly_robot._checks import integer, real, run_switches
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
@@ -217,12 +217,7 @@ class LoopOptions:
         object.__setattr__(self, "seed", seed)
         if not isinstance(self.mismatch, Mismatch):
             raise ValueError(f"`mismatch` must be a Mismatch, got {self.mismatch!r}")
-        if not isinstance(self.check_contact, bool):
-            raise ValueError(f"`check_contact` must be True or False, got {self.check_contact!r}")
-        if self.progress is not None and not callable(self.progress):
-            raise ValueError(f"`progress` must be callable or None, got {self.progress!r}")
-        if self.compiled not in (None, True, False):
-            raise ValueError(f"`compiled` must be True, False or None, got {self.compiled!r}")
+        run_switches(self)
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self)

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from butterfly_robot._checks import real
+from butterfly_robot._checks import real, run_switches
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import fall_back_to_interpreted, use_compiled
 from butterfly_robot.errors import CompilerError, ConvergenceError
@@ -120,12 +120,7 @@ class SimulationOptions:
             num("mu", lo=0.0)
         if self.torque_limit is not None:
             num("torque_limit", lo=0.0, lo_open=True)
-        if not isinstance(self.check_contact, bool):
-            raise ValueError(f"`check_contact` must be True or False, got {self.check_contact!r}")
-        if self.progress is not None and not callable(self.progress):
-            raise ValueError(f"`progress` must be callable or None, got {self.progress!r}")
-        if self.compiled not in (None, True, False):
-            raise ValueError(f"`compiled` must be True, False or None, got {self.compiled!r}")
+        run_switches(self)
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
