@@ -153,6 +153,18 @@ def test_exports_never_overwrite_a_file(tmp_path, capsys, argv):
     assert f.read_bytes() == b"precious"
 
 
+def test_design_export_never_overwrites_and_is_refused_before_the_design(tmp_path, capsys):
+    """`design-vhc --export FILE` onto an existing file: refused at once (no minute of
+    optimization first), and the file is untouched."""
+    f = tmp_path / "mine.toml"
+    f.write_bytes(b"precious")
+    start = time.perf_counter()
+    assert main(["design-vhc", "--export", str(f)]) == 2
+    assert time.perf_counter() - start < 5
+    assert "does not overwrite files" in capsys.readouterr().err
+    assert f.read_bytes() == b"precious"
+
+
 def test_export_into_a_missing_folder_is_refused(tmp_path, capsys):
     assert main(["plan", "--export-csv", str(tmp_path / "nope" / "orbit.csv")]) == 2
     assert "does not exist; create it first" in capsys.readouterr().err
