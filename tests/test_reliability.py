@@ -153,14 +153,20 @@ def test_exports_never_overwrite_a_file(tmp_path, capsys, argv):
     assert f.read_bytes() == b"precious"
 
 
-def test_design_export_never_overwrites_and_is_refused_before_the_design(tmp_path, capsys):
-    """`design-vhc --export FILE` onto an existing file: refused at once (no minute of
-    optimization first), and the file is untouched."""
+def test_design_export_never_overwrites_and_is_refused_before_the_design(
+    tmp_path, monkeypatch, capsys
+):
+    """`design-vhc --export FILE` onto an existing file: refused before the minute of
+    optimization (the design is never called), and the file is untouched."""
+    import butterfly_robot.planning.design as design
+
+    def no_design(*a, **k):
+        raise AssertionError("the design ran before the export path was checked")
+
+    monkeypatch.setattr(design, "design_vhc", no_design)
     f = tmp_path / "mine.toml"
     f.write_bytes(b"precious")
-    start = time.perf_counter()
     assert main(["design-vhc", "--export", str(f)]) == 2
-    assert time.perf_counter() - start < 5
     assert "does not overwrite files" in capsys.readouterr().err
     assert f.read_bytes() == b"precious"
 
