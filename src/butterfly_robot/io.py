@@ -59,8 +59,15 @@ _UMASK_LOCK = threading.Lock()
 
 
 def _umask() -> int:
-    # There is no getter: set and restore (under a lock; other threads see no change
-    # because both calls happen before this one returns).
+    """The process umask, read without changing it where the kernel reports it."""
+    try:
+        for line in Path("/proc/self/status").read_text(encoding="ascii").splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    # No getter elsewhere: set and restore. Another thread creating a file between the
+    # two calls would see 0o022, so this is only the fallback.
     with _UMASK_LOCK:
         mask = os.umask(0o022)
         os.umask(mask)
