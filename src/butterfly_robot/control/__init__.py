@@ -16,6 +16,12 @@ from butterfly_robot.control.riccati import (
     floquet_multipliers,
     solve_periodic_riccati,
 )
+from butterfly_robot.control.sampled import (
+    design_sampled,
+    sampled_monodromy,
+    sampled_multipliers,
+    solve_periodic_dare,
+)
 from butterfly_robot.control.transverse import TransverseLinearization, monodromy
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import ReducedDynamics
@@ -31,10 +37,14 @@ __all__ = [
     "Stabilizer",
     "TransverseController",
     "TransverseLinearization",
+    "design_sampled",
     "design_stabilization",
     "floquet_multipliers",
     "monodromy",
     "rk4_step_function",
+    "sampled_monodromy",
+    "sampled_multipliers",
+    "solve_periodic_dare",
     "solve_periodic_riccati",
     "stabilizer_from_config",
 ]
@@ -50,8 +60,12 @@ class Stabilizer:
     controller: TransverseController
 
 
-def stabilizer_from_config(config: RobotConfig) -> Stabilizer:
-    """Robot, VHC, transverse design and controller for ``config``'s orbit and weights."""
+def stabilizer_from_config(config: RobotConfig, control_rate: float | None = None) -> Stabilizer:
+    """Robot, VHC, transverse design and controller for ``config``'s orbit and weights.
+
+    ``control_rate`` (Hz): design for the torque held at that rate (the realistic
+    loop's); ``None``: continuous feedback.
+    """
     robot = Robot(config.params)
     reduced = ReducedDynamics(robot.dynamics, config.vhc)
     design = design_stabilization(
@@ -60,5 +74,6 @@ def stabilizer_from_config(config: RobotConfig) -> Stabilizer:
         config.launch.varphi_dot,
         q=config.control.q,
         r=config.control.r,
+        control_rate=control_rate,
     )
     return Stabilizer(robot, reduced, design, TransverseController(design))

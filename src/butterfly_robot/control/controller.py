@@ -17,11 +17,13 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from butterfly_robot._checks import real
 from butterfly_robot.control.riccati import (
     RiccatiSolution,
     floquet_multipliers,
     solve_periodic_riccati,
 )
+from butterfly_robot.control.sampled import design_sampled, sampled_multipliers
 from butterfly_robot.control.transverse import TransverseLinearization
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.planning.reduced import ReducedDynamics
@@ -45,9 +47,18 @@ class StabilizationDesign:
     riccati : RiccatiSolution
         ``P(t)``, ``K(t)`` over one period of the orbit.
     floquet : ndarray, shape (3,)
-        Closed-loop Floquet multipliers of the transverse system (must be inside the unit circle).
+        Closed-loop Floquet multipliers of the transverse system for the loop the gains
+        were designed for (must be inside the unit circle): with ``control_rate``, the
+        sampled-data multipliers (torque held for one tick, :mod:`.sampled`); otherwise
+        those of continuous feedback.
     period : float
         Orbit period (s).
+    control_rate : float or None
+        Ticks per second the gains were designed for (zero-order hold); ``None``:
+        continuous feedback.
+    floquet_continuous : ndarray, shape (3,)
+        Multipliers of the same gains applied continuously (equal to ``floquet`` for a
+        continuous design).
     """
 
     q: FloatArray
@@ -56,6 +67,15 @@ class StabilizationDesign:
     floquet: FloatArray
     period: float
     linearization: TransverseLinearization
+    control_rate: float | None = None
+    floquet_continuous: FloatArray | None = None
+
+    def sampled_multipliers(self, control_rate: float) -> FloatArray:
+        """Multipliers of these gains with the torque held at ``control_rate`` (Hz)."""
+        rate = real("control_rate", control_rate, lo=0.0, lo_open=True, error=ValueError)
+        return sampled_multipliers(
+            self.linearization, 1.0 / rate, lambda t: self.riccati.gain(t)[..., 0, :]
+        )
 
     @property
     def stable(self) -> bool:
@@ -69,6 +89,15 @@ class StabilizationDesign:
             "riccati_residual": self.riccati.residual,
             "floquet_multipliers": [[float(z.real), float(z.imag)] for z in self.floquet],
             "floquet_abs_max": float(np.max(np.abs(self.floquet))),
+            "design": "continuous" if self.control_rate is None else "sampled (zero-order hold)",
+            "control_rate_hz": self.control_rate,
+            "floquet_abs_max_continuous": float(
+                np.max(
+                    np.abs(
+                        self.floquet if self.floquet_continuous is None else self.floquet_continuous
+                    )
+                )
+            ),
             "stable": self.stable,
             "gain_min": k.min(axis=0).tolist(),
             "gain_max": k.max(axis=0).tolist(),
@@ -83,15 +112,21 @@ def design_stabilization(
     varphi_dot0: float,
     q: ArrayLike = (10.0, 1.0, 1.0),
     r: float = 1.0,
+    control_rate: float | None = None,
 ) -> StabilizationDesign:
     """Transverse linearization, periodic Riccati solution and Floquet multipliers.
 
     Parameters
     ----------
     q : array_like, shape (3,) or (3, 3)
-        Weight of ``x_perp = (y, y_dot, I)`` (a vector is the diagonal).
+        Weight of ``x_perp = (y, y_dot, I)`` (a vector is the diagonal), per second.
     r : float
-        Weight of ``v``.
+        Weight of ``v``, per second.
+    control_rate : float or None
+        Design for the loop that runs: the torque computed ``control_rate`` times a
+        second and held in between (discrete periodic Riccati equation of the sampled
+        transverse system, :func:`.sampled.design_sampled`). ``None``: continuous
+        feedback (periodic Riccati differential equation).
     """
     qm = np.asarray(q, dtype=float)
     if qm.ndim == 1:
@@ -105,9 +140,15 @@ def design_stabilization(
     def b_of(t: float) -> FloatArray:
         return lin.matrices(t)[1]
 
-    ric = solve_periodic_riccati(a_of, b_of, lin.period, qm, rm)
-    mult = floquet_multipliers(a_of, b_of, ric)
-    return StabilizationDesign(qm, rm, ric, mult, lin.period, lin)
+    if control_rate is None:
+        ric = solve_periodic_riccati(a_of, b_of, lin.period, qm, rm)
+        mult = floquet_multipliers(a_of, b_of, ric)
+        return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, None, mult)
+    rate = real("control_rate", control_rate, lo=0.0, lo_open=True, error=ValueError)
+    ric = design_sampled(lin, rate, qm, float(rm[0, 0]))
+    mult = sampled_multipliers(lin, 1.0 / rate, lambda t: ric.gain(t)[..., 0, :])
+    mult_c = floquet_multipliers(a_of, b_of, ric)
+    return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, rate, mult_c)
 
 
 class TransverseController:

@@ -96,6 +96,15 @@ class TransverseLinearization:
         zero = {y: 0, yd: 0, i_sym: 0, v: 0}
         grad0 = ca.substitute(grad, ca.vertcat(*zero.keys()), ca.DM.zeros(4))
         self._f_row3 = sx_function("row3", [phi, vd, p], [grad0])
+        # The torque channel, for the sampled-data design (torque held, not v):
+        # u_ff = PFL torque for v = 0, its gradient G in (y, y_dot, I), and L b.
+        u_ff, _ = self._pfl(reduced, xi, ca.DM(0.0))
+        lb = self._lb(reduced, xi)
+        g_row = ca.jacobian(u_ff, ca.vertcat(y, yd, vd))
+        g_row = ca.horzcat(g_row[0], g_row[1], g_row[2] / (2 * vd))
+        sub = ca.vertcat(y, yd)
+        outs = [ca.substitute(e, sub, ca.DM.zeros(2)) for e in (u_ff, lb, g_row)]
+        self._f_torque_row = sx_function("torque_row", [phi, vd, p], outs)
 
     @staticmethod
     def _pfl(reduced: ReducedDynamics, xi: Any, v: Any) -> tuple[Any, Any]:
@@ -111,6 +120,14 @@ class TransverseLinearization:
         lvec = ca.horzcat(1, -th1)
         u = (v - lvec @ a + th2 * xi[3] ** 2) / (lvec @ b)
         return u, a + b * u
+
+    @staticmethod
+    def _lb(reduced: ReducedDynamics, xi: Any) -> Any:
+        """``L b``: the gain from the torque to ``y_dd`` at internal state ``xi``."""
+        s = reduced.dynamics.sym
+        mass = ca.substitute(s.mass, s.xi, xi)
+        _, _, _, _, _, _, _, th1, _ = reduced.f_abg(xi[1], reduced.p)
+        return ca.horzcat(1, -th1) @ ca.solve(mass, ca.DM([1, 0]))
 
     # -- along the orbit ---------------------------------------------------------------
     def orbit_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -139,6 +156,28 @@ class TransverseLinearization:
         b[:, 1] = 1.0
         b[:, 2] = rows[:, 4]
         return a.reshape((*tt.shape, 3, 3)), b.reshape((*tt.shape, 3))
+
+    def torque_channel(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The torque channel along the orbit at times ``t`` (s).
+
+        Returns
+        -------
+        u_star : ndarray, shape t.shape
+            Nominal torque (N m).
+        lb : ndarray, shape t.shape
+            ``L b``, with ``y_dd = L b (u - u_ff(x))`` (rad/s^2 per N m).
+        g : ndarray, shape (..., 3)
+            ``G = d u_ff / d x_perp`` at the orbit, where ``u_ff`` is the partial-feedback-
+            linearizing torque for ``v = 0`` (N m per unit of ``(y, y_dot, I)``).
+        """
+        tt = np.asarray(t, dtype=float)
+        phi, vd = self.orbit_state(tt.reshape(-1))
+        pv = self.reduced.parameter_values
+        u_s, lb, g = (
+            np.asarray(o) for o in self._f_torque_row(phi.reshape(1, -1), vd.reshape(1, -1), pv)
+        )
+        # CasADi maps a 1 x 3 output over N columns into 1 x 3N.
+        return u_s.reshape(tt.shape), lb.reshape(tt.shape), g.reshape((*tt.shape, 3))
 
     def open_loop_monodromy(self, rtol: float = 1e-10) -> FloatArray:
         """Monodromy matrix of ``dx/dt = A(t) x`` over one period (v = 0)."""
