@@ -167,3 +167,41 @@ def test_sampled_multipliers_match_a_finite_difference_return_map(stab) -> None:
     mu_fd = np.sort_complex(np.linalg.eigvals(jac))
     mu = np.sort_complex(sampled_multipliers(lin, h, _gain(design)))
     assert np.max(np.abs(mu_fd - mu) / np.abs(mu)) < 1e-3
+
+
+def test_offset_free_observer_removes_the_standing_error() -> None:
+    """Axle friction and a wrong frame inertia and ball mass act in the torque channel:
+    estimating them as a disturbance torque removes the standing error they leave
+    under proportional feedback (same plant, same seed, camera without noise so that
+    the standing error, not the noise, is what the final value shows)."""
+    from pathlib import Path
+
+    from butterfly_robot import load_config
+    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
+
+    cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
+    st = stabilizer_from_config(cfg, control_rate=1000.0)
+    x0 = on_constraint(st.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    final = {}
+    for sigma in (None, 0.05):
+        opts = LoopOptions.realistic(
+            duration=10.0,
+            camera_noise=0.0,
+            mismatch=Mismatch(0.05, 0.05, 0.0),
+            coulomb=2e-3,
+            disturbance_sigma=sigma,
+            seed=3,
+        )
+        run = simulate_closed_loop(st.robot, st.controller, x0, opts)
+        assert run.status == "completed"
+        final[sigma] = abs(run.metadata["transverse_error_final"][2])
+    assert final[0.05] * 10 <= final[None]
+
+
+def test_offset_free_needs_the_observer() -> None:
+    from butterfly_robot.simulation.closed_loop import LoopOptions
+
+    with pytest.raises(ValueError, match="needs the observer"):
+        LoopOptions(disturbance_sigma=0.05)
+    assert LoopOptions(disturbance_sigma=0.0).disturbance_sigma is None

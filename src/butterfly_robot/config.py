@@ -67,6 +67,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
         "mismatch_frame_inertia",
         "mismatch_ball_radius",
         "observer_sigma_acc",
+        "observer_disturbance_sigma",
         "seed",
     ),
 }

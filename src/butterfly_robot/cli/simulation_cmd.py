@@ -26,6 +26,7 @@ _LOOP_FLAGS = {
     "coulomb": "coulomb",
     "viscous": "viscous",
     "sigma_acc": "sigma_acc",
+    "disturbance_sigma": "disturbance_sigma",
     "seed": "seed",
 }
 
@@ -60,7 +61,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.controller == "stabilizing":
         from butterfly_robot.control import stabilizer_from_config
 
-        stab = stabilizer_from_config(cfg)
+        rate = None
+        if sampled:
+            from butterfly_robot.simulation.closed_loop import loop_options
+
+            # Gains for the loop that runs: the torque held at its control rate.
+            rate = loop_options(cfg.loop, realistic=args.realistic, **overrides).control_rate
+        stab = stabilizer_from_config(cfg, control_rate=rate)
         robot, reduced, controller = stab.robot, stab.reduced, stab.controller
     else:
         if sampled:
@@ -250,6 +257,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="plant ball mass, J_f and ball radius off by this fraction",
     )
     g.add_argument("--sigma-acc", type=float, metavar="RAD_S2", help="observer model uncertainty")
+    g.add_argument(
+        "--disturbance-sigma",
+        type=float,
+        metavar="NM_RT_S",
+        help="offset-free observer: disturbance torque random walk (N m/sqrt(s)); 0: off",
+    )
     g.add_argument("--seed", type=int, help="seed of the camera noise")
     p.add_argument("--out", metavar="DIR", help="write run.csv, run.npz, run.json into DIR")
     p.add_argument(

@@ -8,6 +8,11 @@ An extended Kalman filter on the controller's (nominal) model, in the internal s
   uncertainty ``sigma_acc`` (rad/s^2) on both axes: ``Q = diag(s h^3/3, s h^3/3, s h, s h)``,
   ``s = sigma_acc^2``;
 * **encoder** update every period: ``theta`` with variance ``q^2 / 12`` (``q = 2 pi / counts``);
+* **disturbance** (offset-free control, optional): a torque ``d`` (N m) that acts on
+  the frame with the motor's, ``u + d``, modelled as a random walk of intensity
+  ``disturbance_sigma`` (N m per sqrt(s)). It absorbs what the model leaves out in the
+  torque channel: axle friction, a wrong frame inertia or ball mass. The controller
+  then commands ``u - d_hat``, and a constant disturbance leaves no standing error;
 * **camera** update when a frame arrives: the ball centre's polar angle in the body frame,
   ``varphi = atan2`` of ``Pi(theta_enc)^T p_world`` at the capture time, variance
   ``(sigma_px / |rho|)^2``. A frame arrives ``latency`` after its capture: the filter
@@ -71,6 +76,19 @@ def rk4_step_function(
     return sx_function("rk4_step", [xi, u], outs)
 
 
+#: Prior std of the disturbance torque (N m).
+DISTURBANCE_STD0 = 5e-3
+
+
+def _augmented_step(dynamics: Dynamics, h: float) -> ca.Function:
+    """``(x_next, d x_next / d x) = step(x, u)`` for ``x = (xi, d)``: torque ``u + d``."""
+    step = rk4_step_function(dynamics, h, 2)
+    x = ca.SX.sym("x", 5)
+    u = ca.SX.sym("u")
+    xn = ca.vertcat(step(x[:4], u + x[4]), x[4])
+    return sx_function("rk4_step_d", [x, u], [xn, ca.densify(ca.jacobian(xn, x))])
+
+
 @dataclass(frozen=True)
 class EKFSettings:
     """Noise levels the filter assumes.
@@ -83,11 +101,15 @@ class EKFSettings:
         Std of the measured ball-centre position (m).
     encoder_counts : int
         Counts per revolution of the frame encoder.
+    disturbance_sigma : float or None
+        Random-walk intensity of the disturbance torque (N m / sqrt(s)); ``None``: no
+        disturbance state (the filter estimates ``xi`` only).
     """
 
     sigma_acc: float = 0.5
     camera_noise: float = 5e-4
     encoder_counts: int = 8192
+    disturbance_sigma: float | None = None
 
 
 class LatencyEKF:
@@ -103,7 +125,8 @@ class LatencyEKF:
         Camera latency in control periods.
     settings : EKFSettings
     xi0 : ndarray, shape (4,)
-        Initial estimate (internal coordinates); ``p0`` its covariance.
+        Initial estimate (internal coordinates); ``p0`` (4 x 4) its covariance. With a
+        disturbance state, ``d`` starts at 0 with std :data:`DISTURBANCE_STD0`.
     compiled : bool
         Evaluate the prediction and the camera model as compiled C.
     """
@@ -120,9 +143,17 @@ class LatencyEKF:
     ) -> None:
         self.dynamics = dynamics
         self.settings = settings
-        step_fn = rk4_step_function(dynamics, h, 2, jacobian=True)
+        self.offset_free = settings.disturbance_sigma is not None
+        n = 5 if self.offset_free else 4
+        self.n = n
+        step_fn = _augmented_step(dynamics, h) if self.offset_free else rk4_step_function(
+            dynamics, h, 2, jacobian=True
+        )
         s2 = settings.sigma_acc**2
-        self.q = np.diag([s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h])
+        q_diag = [s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h]
+        if settings.disturbance_sigma is not None:
+            q_diag.append(settings.disturbance_sigma**2 * h)
+        self.q = np.diag(q_diag)
         q_enc = 2 * math.pi / settings.encoder_counts
         self.r_enc = q_enc**2 / 12
         geo = dynamics.sym.geo
@@ -134,16 +165,33 @@ class LatencyEKF:
             self.f_cam: Any = compile_function(f_cam)
         else:
             self.step_fn, self.f_cam = step_fn, f_cam
-        self.x = np.asarray(xi0, dtype=float).copy()
-        self.p = np.asarray(p0, dtype=float).copy()
+        x0 = np.asarray(xi0, dtype=float).copy()
+        p_init = np.asarray(p0, dtype=float).copy()
+        if self.offset_free:
+            x0 = np.append(x0, 0.0)
+            p_init = np.pad(p_init, ((0, 1), (0, 1)))
+            p_init[4, 4] = DISTURBANCE_STD0**2
+        self.x = x0
+        self.p = p_init
         # (x_post, P_post, u applied after, encoder reading) per step, newest last.
         self.history: deque[tuple[FloatArray, FloatArray, float, float]] = deque(
             maxlen=latency_steps + 2
         )
 
+    @property
+    def xi(self) -> FloatArray:
+        """The estimated internal state ``(theta, phi, theta_dot, varphi_dot)``."""
+        return self.x[:4]
+
+    @property
+    def disturbance(self) -> float:
+        """The estimated disturbance torque ``d`` (N m); 0 without a disturbance state."""
+        return float(self.x[4]) if self.offset_free else 0.0
+
     def _predict(self, x: FloatArray, p: FloatArray, u: float) -> tuple[FloatArray, FloatArray]:
+        n = self.n
         xn, jac = self.step_fn(x, u)
-        f = np.asarray(jac).reshape(4, 4, order="F")  # compiled: flat, column-major
+        f = np.asarray(jac).reshape(n, n, order="F")  # compiled: flat, column-major
         return np.asarray(xn).ravel(), f @ p @ f.T + self.q
 
     def _update_scalar(
@@ -153,14 +201,16 @@ class LatencyEKF:
         s = float(h_row @ ph) + r
         k = ph / s
         x = x + k * innov
-        ikh = np.eye(4) - np.outer(k, h_row)
+        ikh = np.eye(self.n) - np.outer(k, h_row)
         p = ikh @ p @ ikh.T + r * np.outer(k, k)  # Joseph form: stays symmetric, PD
         return x, p
 
     def _encoder(
         self, x: FloatArray, p: FloatArray, theta_meas: float
     ) -> tuple[FloatArray, FloatArray]:
-        return self._update_scalar(x, p, np.array([1.0, 0, 0, 0]), theta_meas - x[0], self.r_enc)
+        h_row = np.zeros(self.n)
+        h_row[0] = 1.0
+        return self._update_scalar(x, p, h_row, theta_meas - x[0], self.r_enc)
 
     def step(self, u_prev: float, theta_meas: float) -> FloatArray:
         """Predict over the last period (torque ``u_prev``) and apply the encoder reading."""
@@ -187,7 +237,9 @@ class LatencyEKF:
         meas = math.atan2(bx, by)
         innov = math.remainder(meas - g, 2 * math.pi)
         r = (self.settings.camera_noise / rho) ** 2
-        x, p = self._update_scalar(x, p, np.array([0.0, gp, 0, 0]), innov, r)
+        h_row = np.zeros(self.n)
+        h_row[1] = gp
+        x, p = self._update_scalar(x, p, h_row, innov, r)
         self.history[idx] = (x.copy(), p.copy(), self.history[idx][2], self.history[idx][3])
         for j in range(idx + 1, len(self.history)):
             u_before = self.history[j - 1][2]

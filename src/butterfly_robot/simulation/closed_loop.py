@@ -14,7 +14,15 @@ frame encoder          ``encoder_counts``  8192 counts per revolution
 torque saturation      ``torque_limit``    0.1 N m
 axle friction          ``coulomb``         2 mN m, ``viscous`` 0 N m s
 model mismatch         ``mismatch``        5 % on ball mass, J_f, ball radius
+offset-free observer   ``disturbance_      0.05 N m/sqrt(s)
+                       sigma``
 =====================  ==================  ====================================
+
+Offset-free control: with ``disturbance_sigma`` the observer also estimates a
+disturbance torque ``d`` on the frame (a random walk, :class:`LatencyEKF`) and the
+loop commands ``u - d_hat``: the standing error that axle friction and a wrong frame
+inertia or ball mass leave under proportional feedback goes. It needs the observer
+(a camera); with the true state fed back there is nothing to estimate ``d`` from.
 
 The plant is integrated with RK4 (4 substeps per control period) under zero-order
 hold. Camera frames are time-stamped on the controller's clock: a capture happens at
@@ -59,6 +67,8 @@ FRICTION_SMOOTHING = 1e-2
 INTERRUPT_EVERY = 100
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
+#: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
+DISTURBANCE_SIGMA = 0.05
 #: Largest |mismatch| of one plant parameter (a fraction).
 MISMATCH_MAX = 0.5
 
@@ -129,6 +139,10 @@ class LoopOptions:
         Friction coefficient for the slip check.
     sigma_acc : float
         Acceleration uncertainty assumed by the observer (rad/s^2).
+    disturbance_sigma : float or None
+        Offset-free control: random-walk intensity (N m / sqrt(s)) of the disturbance
+        torque the observer estimates and the loop subtracts; ``None`` or 0: off.
+        Needs ``camera_rate``.
     sample_dt : float
         Spacing of stored samples (s).
     seed : int
@@ -155,6 +169,7 @@ class LoopOptions:
     mismatch: Mismatch = field(default_factory=Mismatch)
     mu: float | None = None
     sigma_acc: float = 0.5
+    disturbance_sigma: float | None = None
     sample_dt: float = 0.01
     seed: int = 0
     progress: Callable[[float, float], None] | None = None
@@ -174,6 +189,7 @@ class LoopOptions:
             "coulomb": 2e-3,
             "viscous": 0.0,
             "mismatch": Mismatch(0.05, 0.05, 0.05),
+            "disturbance_sigma": DISTURBANCE_SIGMA,
         }
         base.update(overrides)
         return cls(**base)
@@ -210,6 +226,15 @@ class LoopOptions:
             object.__setattr__(self, "encoder_counts", counts)
         if self.torque_limit is not None:
             object.__setattr__(self, "torque_limit", num("torque_limit", lo=0.0, lo_open=True))
+        if self.disturbance_sigma is not None:
+            ds = num("disturbance_sigma", lo=0.0)
+            object.__setattr__(self, "disturbance_sigma", ds if ds > 0 else None)
+        if self.disturbance_sigma is not None and self.camera_rate is None:
+            raise ValueError(
+                f"{name('disturbance_sigma')} (offset-free control) needs the observer, "
+                f"which needs a camera: set {name('camera_rate')} or set "
+                f"`disturbance_sigma` to 0"
+            )
         if self.mu is not None:
             mu = real("mu", self.mu, lo=0.0, error=ValueError, label="`mu` (--mu)")
             object.__setattr__(self, "mu", mu)
@@ -236,6 +261,7 @@ _SPELLINGS = {
     "coulomb": ("coulomb_friction_Nm", "--coulomb"),
     "viscous": ("viscous_friction_Nms", "--viscous"),
     "sigma_acc": ("observer_sigma_acc", "--sigma-acc"),
+    "disturbance_sigma": ("observer_disturbance_sigma", "--disturbance-sigma"),
     "seed": ("seed", "--seed"),
 }
 
@@ -250,6 +276,7 @@ LOOP_KEYS = {
     "coulomb_friction_Nm": "coulomb",
     "viscous_friction_Nms": "viscous",
     "observer_sigma_acc": "sigma_acc",
+    "observer_disturbance_sigma": "disturbance_sigma",
     "seed": "seed",
 }
 _MISMATCH_KEYS = {
@@ -372,7 +399,12 @@ def simulate_closed_loop(
             nominal,
             h,
             latency_steps,
-            EKFSettings(opts.sigma_acc, max(opts.camera_noise, 1e-6), opts.encoder_counts or 2**24),
+            EKFSettings(
+                opts.sigma_acc,
+                max(opts.camera_noise, 1e-6),
+                opts.encoder_counts or 2**24,
+                opts.disturbance_sigma,
+            ),
             xi_hat0,
             p0,
             compiled=compiled,
@@ -390,6 +422,7 @@ def simulate_closed_loop(
     start = time.perf_counter()
     last_report = start
     xi_ctrl = nominal.to_internal(x0)
+    d_hat = 0.0
     for k in range(n_steps + 1):
         t = k * h
         # Sensors at tick k.
@@ -430,7 +463,8 @@ def simulate_closed_loop(
             while pending and pending[0][0] <= k:
                 arrival, ball, th_c = pending.pop(0)
                 ekf.camera(k - (arrival - latency_steps), ball, th_c)
-            xi_ctrl = ekf.x
+            xi_ctrl = ekf.xi
+            d_hat = ekf.disturbance
         else:
             xi_ctrl = xi.copy()
             if enc_q:
@@ -438,7 +472,8 @@ def simulate_closed_loop(
             if plant is not robot:
                 # The controller's geometry differs: it sees the true varphi, mapped to its phi.
                 xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-        u = float(torque(t, xi_ctrl))
+        # Offset-free: the plant receives u + d, so command u - d_hat.
+        u = float(torque(t, xi_ctrl)) - d_hat
         if not math.isfinite(u):
             u = 0.0
         if opts.torque_limit is not None:

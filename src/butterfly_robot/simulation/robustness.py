@@ -155,11 +155,12 @@ class RobustnessResult:
 
 
 @lru_cache(maxsize=4)
-def _stabilizer(config_json: str) -> Any:
+def _stabilizer(config_json: str, control_rate: float | None) -> Any:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.control import stabilizer_from_config
 
-    return stabilizer_from_config(RobotConfig.from_dict(json.loads(config_json)))
+    cfg = RobotConfig.from_dict(json.loads(config_json))
+    return stabilizer_from_config(cfg, control_rate=control_rate)
 
 
 def _one_run(
@@ -170,8 +171,14 @@ def _one_run(
     from butterfly_robot.simulation.simulator import SimulationOptions, on_constraint, simulate
 
     spec = RobustnessSpec(**spec_dict)
-    stab = _stabilizer(config_json)
     cfg = RobotConfig.from_dict(json.loads(config_json))
+    # The gains are designed for the loop that runs: held at the control rate, or not.
+    rate = (
+        None
+        if spec.loop == "continuous"
+        else loop_options(cfg.loop, realistic=spec.loop == "realistic").control_rate
+    )
+    stab = _stabilizer(config_json, rate)
     d_theta, d_speed, m1, m2, m3 = draws
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + d_speed))
     x0[0] += d_theta
