@@ -72,6 +72,13 @@ def _cmd_analyze_vhc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _design_progress(evaluations: int) -> None:
+    import sys
+
+    if evaluations % 10 == 0:
+        print(f"\r  {evaluations} candidates evaluated", end="", file=sys.stderr, flush=True)
+
+
 def _cmd_design_vhc(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -84,10 +91,26 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
     if args.export:
         check_new_file(args.export, "--export")
     cfg = load_config(args.config)
+    hw = cfg.hardware
+    torque_limit = args.torque_limit if args.torque_limit is not None else hw.torque_limit
+    mu_max = args.mu_max
+    robust = None
+    if args.robust:
+        from butterfly_robot.planning.robust import MismatchSet
+
+        rel = args.mismatch_set
+        robust = MismatchSet(
+            rel, rel, rel, rel, samples=args.robust_samples, launch_error=args.launch_error
+        )
+        if mu_max is None:
+            mu_max = hw.friction_coefficient - hw.friction_margin
+        if not 0 < args.torque_fraction <= 1:
+            raise ValueError(f"`--torque-fraction` must be in (0, 1], got {args.torque_fraction}")
+        torque_limit = torque_limit * args.torque_fraction
     cons = DesignConstraints(
         normal_force_margin=args.normal_force_margin,
-        mu_max=args.mu_max,
-        torque_limit=args.torque_limit,
+        mu_max=mu_max,
+        torque_limit=torque_limit,
         alpha_margin=args.alpha_margin,
         period_min=args.period_min,
         period_max=args.period_max,
@@ -102,7 +125,13 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
         cons,
         harmonics=args.harmonics,
         max_evaluations=args.max_evaluations,
+        robust=robust,
+        progress=_design_progress if robust is not None and not args.json else None,
     )
+    if robust is not None and not args.json:
+        import sys
+
+        print(file=sys.stderr)
     data = res.to_dict()
     if res.success and res.vhc is not None:
         from butterfly_robot.config import LaunchState
@@ -157,7 +186,13 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     )
     p.add_argument("--normal-force-margin", type=float, default=0.0, metavar="N")
     p.add_argument("--mu-max", type=float, default=None)
-    p.add_argument("--torque-limit", type=float, default=0.1, metavar="NM")
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="largest |u| on the orbit (default: [hardware] torque_limit_Nm, 0.1)",
+    )
     p.add_argument("--alpha-margin", type=float, default=0.0)
     p.add_argument("--period-min", type=float, default=None, metavar="S")
     p.add_argument("--period-max", type=float, default=None, metavar="S")
@@ -177,6 +212,43 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         default=300,
         metavar="N",
         help="COBYLA iterations per start (default 300)",
+    )
+    g = p.add_argument_group(
+        "robust design (every plant of a mismatch set keeps the margins of [hardware])"
+    )
+    g.add_argument(
+        "--robust",
+        action="store_true",
+        help="optimize the worst plant of the mismatch set; --mu-max defaults to "
+        "[hardware] friction_coefficient - friction_margin",
+    )
+    g.add_argument(
+        "--mismatch-set",
+        type=float,
+        default=0.05,
+        metavar="REL",
+        help="relative error of ball mass, radius, inertia and frame inertia (default 0.05)",
+    )
+    g.add_argument(
+        "--launch-error",
+        type=float,
+        default=0.0,
+        metavar="REL",
+        help="launch speed error each plant must absorb unaided (default 0)",
+    )
+    g.add_argument(
+        "--torque-fraction",
+        type=float,
+        default=0.5,
+        metavar="F",
+        help="|u| at most this fraction of the torque limit on every plant (default 0.5)",
+    )
+    g.add_argument(
+        "--robust-samples",
+        type=int,
+        default=4,
+        metavar="N",
+        help="random plants besides the nominal one and the 16 corners (default 4)",
     )
     p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
     p.set_defaults(func=_cmd_design_vhc)

@@ -1,8 +1,7 @@
 """Orbital stabilization: the transverse-linearization controller.
 
 ``u(x)``: take the phase from the measured ``varphi`` (the orbit point with the same
-``varphi``), form ``x_perp = (y, y_dot, I)`` with the signed
-``I = s varphi_dot |varphi_dot| - Y*(varphi)`` (``s`` the orbit's direction), apply ``v = -K(varphi) x_perp`` and the
+``varphi``), form ``x_perp = (y, y_dot, I)``, apply ``v = -K(varphi) x_perp`` and the
 partial-feedback-linearizing torque that gives ``y_dd = v``. ``K`` and the orbit's
 ``Y*(varphi) = varphi_dot*^2`` are stored as periodic cubic B-splines in ``varphi``
 over one period. The phase is wrapped exactly (``varphi`` modulo the period), so
@@ -216,9 +215,10 @@ class TransverseController:
         _, _, _, _, _, _, th, th1, _ = rd.f_abg(geo.phi, rd.p)
         y = s.theta - th
         yd = s.theta_dot - th1 * s.varphi_dot
-        # Signed: sign * varphi_dot |varphi_dot| is varphi_dot^2 while the ball rolls the
-        # orbit's way and -varphi_dot^2 once it reverses, so a ball rolling back is a
-        # large error, not a point of the orbit (same derivative on the orbit).
+        # Unsigned on purpose: a ball that reverses is steered along the mirrored orbit
+        # (the reduced dynamics are time-reversible) and, measured, comes back to the
+        # forward one; a signed I = s varphi_dot |varphi_dot| - Y* kept it rocking in a
+        # well (docs/stabilization.md, "When the ball stops or reverses").
         big_i = s.varphi_dot**2 - y_int(phase)
         x_perp = ca.vertcat(y, yd, big_i)
         kvec = ca.vertcat(*(k(phase) for k in k_int))

@@ -146,8 +146,10 @@ class LatencyEKF:
         self.offset_free = settings.disturbance_sigma is not None
         n = 5 if self.offset_free else 4
         self.n = n
-        step_fn = _augmented_step(dynamics, h) if self.offset_free else rk4_step_function(
-            dynamics, h, 2, jacobian=True
+        step_fn = (
+            _augmented_step(dynamics, h)
+            if self.offset_free
+            else rk4_step_function(dynamics, h, 2, jacobian=True)
         )
         s2 = settings.sigma_acc**2
         q_diag = [s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h]

@@ -25,6 +25,7 @@ coefficients as parameters.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -43,6 +44,7 @@ from butterfly_robot.planning.feasibility import (
 )
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
 from butterfly_robot.planning.reduced import ReducedDynamics
+from butterfly_robot.planning.robust import MismatchSet, plant_margins, worst_case
 from butterfly_robot.planning.vhc import VHC, AtanVHC, CustomVHC, FourierVHC, SineVHC
 
 __all__ = [
@@ -142,6 +144,7 @@ class DesignResult:
     evaluations: int
     constraints: DesignConstraints = field(default_factory=DesignConstraints)
     converged: bool = True
+    robust: MismatchSet | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -156,6 +159,7 @@ class DesignResult:
             "evaluations": self.evaluations,
             "converged": self.converged,
             "constraints": asdict(self.constraints),
+            "robust": None if self.robust is None else self.robust.to_dict(),
         }
 
 
@@ -292,6 +296,8 @@ def design_vhc(
     harmonics: int = 2,
     starts: list[NDArray[np.float64]] | None = None,
     max_evaluations: int = 300,
+    robust: MismatchSet | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> DesignResult:
     """Optimize a VHC family and the launch speed for ``objective`` under ``constraints``.
 
@@ -300,6 +306,13 @@ def design_vhc(
     family's usual range), each at three launch margins above its minimal speed. COBYLA
     then runs from the two best feasible points of the scan (or from the least
     infeasible ones), and the best feasible end point is kept.
+
+    With ``robust`` (a :class:`~butterfly_robot.planning.robust.MismatchSet`), every
+    metric is the worst over the set's plants, each on its own reduced dynamics, and
+    over the launches ``(1 - e, 1, 1 + e)`` times the launch speed (``e`` the set's
+    ``launch_error``): the objective is the worst plant's, and each constraint must
+    hold on every plant (:func:`~butterfly_robot.planning.robust.plant_margins`).
+    ``progress(evaluations)`` is called after each new evaluation.
 
     Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
     and a message that names the violated constraints, not with an exception.
@@ -324,11 +337,33 @@ def design_vhc(
     n = x0.size
     cache: dict[tuple[float, ...], dict[str, float]] = {}
 
+    plant_bases = []
+    if robust is not None:
+        from butterfly_robot.model.robot import Robot
+
+        plant_bases = [
+            ReducedDynamics(Robot(pp).dynamics, custom, parameters=p)
+            for pp in robust.plants(dynamics.params)
+        ]
+
+    def robust_metrics(z: FloatArray, rset: MismatchSet) -> dict[str, float]:
+        e = rset.launch_error
+        launches = [float(z[n]), float(z[n]) * (1 - e), float(z[n]) * (1 + e)]
+        per_plant = [plant_margins(b.with_parameters(z[:n]), launches) for b in plant_bases]
+        m = worst_case([mm for pm in per_plant for mm in pm])
+        if m["alpha_min"] > 0 and cons.pattern:
+            m["pattern"] = float(_thesis_pattern(find_equilibria(base.with_parameters(z[:n]), 0.0)))
+        return m
+
     def metrics_at(z: FloatArray) -> dict[str, float]:
         key = tuple(np.round(z, 12))
         if key not in cache:
-            rd = base.with_parameters(z[:n])
-            cache[key] = evaluate_design(rd, float(z[n]))[0]
+            if robust is None:
+                cache[key] = evaluate_design(base.with_parameters(z[:n]), float(z[n]))[0]
+            else:
+                cache[key] = robust_metrics(z, robust)
+            if progress is not None:
+                progress(len(cache))
         return cache[key]
 
     # Penalize the objective outside the region with an orbit so COBYLA's merit stays finite.
@@ -350,6 +385,13 @@ def design_vhc(
     for s in starts:
         s = np.asarray(s, dtype=float)
         vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
+        if robust is not None:
+            # The slowest launch of the slowest-to-start plant must still roll.
+            worst = max(
+                pm[0].get("min_launch_speed", vmin)
+                for pm in (plant_margins(b.with_parameters(s), [vmin]) for b in plant_bases)
+            )
+            vmin = worst / (1 - robust.launch_error)
         for margin in LAUNCH_MARGINS:
             zc = np.append(s, vmin + margin)
             vals_c = _constraint_values(metrics_at(zc), cons)
@@ -397,9 +439,15 @@ def design_vhc(
             m,
             len(cache),
             cons,
+            robust=robust,
         )
-    # Report the optimum on a fine grid: the objectives are peaks over the orbit.
-    m = evaluate_design(base.with_parameters(z[:n]), float(z[n]), REPORT_POINTS)[0]
+    # Report the optimum on a fine grid: the objectives are peaks over the orbit. A
+    # robust design reports its worst plant (the nominal one's exact metrics are in the
+    # plan of the design).
+    if robust is None:
+        m = evaluate_design(base.with_parameters(z[:n]), float(z[n]), REPORT_POINTS)[0]
+    else:
+        m = metrics_at(z)
     converged = best[3] if best else False
     note = (
         ""
@@ -420,6 +468,7 @@ def design_vhc(
         len(cache),
         cons,
         converged,
+        robust,
     )
 
 

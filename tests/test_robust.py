@@ -1,0 +1,103 @@
+"""Robust motion design: a VHC and launch that keep their margins on every plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from butterfly_robot import RobotConfig
+from butterfly_robot.model import Robot
+from butterfly_robot.model.parameters import INERTIA_SLACK, thin_shell_inertia
+from butterfly_robot.planning import ReducedDynamics
+from butterfly_robot.planning.design import DesignConstraints, design_vhc, evaluate_design
+from butterfly_robot.planning.robust import MismatchSet, plant_margins, worst_case
+from butterfly_robot.planning.vhc import SineVHC
+
+
+def test_fast_plant_margins_agree_with_the_integrated_orbit() -> None:
+    """Two routes to the same orbit: trapezoidal quadrature of the integral of motion
+    against the ODE integration of the reduced dynamics."""
+    robot = Robot(RobotConfig().params)
+    rd = ReducedDynamics(robot.dynamics, SineVHC(0.3))
+    exact = evaluate_design(rd, 7.5, points=4001)[0]
+    fast = plant_margins(rd, [7.5])[0]
+    for key in ("min_launch_speed", "friction", "torque", "normal_force_min", "period"):
+        assert fast[key] == pytest.approx(exact[key], rel=2e-3), key
+    assert fast["speed_min"] == pytest.approx(exact["speed_min"], rel=1e-2)
+
+
+def test_launch_below_the_minimal_speed_has_no_orbit() -> None:
+    rd = ReducedDynamics(Robot(RobotConfig().params).dynamics, SineVHC(0.3))
+    slow, fast = plant_margins(rd, [7.0, 7.5])
+    assert "friction" not in slow and "friction" in fast
+    assert slow["min_launch_speed"] == pytest.approx(7.2975, abs=2e-3)  # feasibility report
+
+
+def test_mismatch_set_has_the_nominal_plant_the_corners_and_physical_balls() -> None:
+    params = RobotConfig().params
+    ms = MismatchSet(samples=3)
+    plants = ms.plants(params)
+    assert len(plants) == 1 + 16 + 3
+    assert plants[0] == params
+    for p in plants:
+        shell = thin_shell_inertia(p.ball.mass, p.ball.radius)
+        assert p.ball.inertia <= shell * (1 + INERTIA_SLACK) * (1 + 1e-12)
+    masses = {round(p.ball.mass / params.ball.mass, 12) for p in plants[1:17]}
+    assert masses == {0.95, 1.05}
+    # A zero side collapses the corners onto fewer plants, each kept once.
+    assert len(MismatchSet(0.05, 0.0, 0.0, 0.0, samples=0).plants(params)) == 3
+
+
+def test_worst_case_is_no_better_than_any_plant() -> None:
+    robot = Robot(RobotConfig().params)
+    ms = MismatchSet(0.05, 0.05, 0.0, 0.0, samples=0)
+    metrics = [
+        plant_margins(ReducedDynamics(Robot(p).dynamics, SineVHC(0.3)), [8.0])[0]
+        for p in ms.plants(robot.params)
+    ]
+    w = worst_case(metrics)
+    assert w["friction"] == max(m["friction"] for m in metrics)
+    assert w["speed_min"] == min(m["speed_min"] for m in metrics)
+    assert w["period"] == metrics[0]["period"]
+    # One plant without an orbit: the set has none.
+    assert "friction" not in worst_case([*metrics, {"alpha_min": 1.0, "min_launch_speed": 9.0}])
+
+
+@pytest.mark.slow
+def test_robust_design_keeps_the_margins_on_every_plant() -> None:
+    """The robust optimum, checked plant by plant on the integrated orbit (the other
+    route), keeps every margin; the optimum for the nominal plant alone (the same
+    route with a one-plant set) does not on every plant."""
+    robot = Robot(RobotConfig().params)
+    cons = DesignConstraints(mu_max=0.5, torque_limit=0.05, speed_margin=1.0)
+    ms = MismatchSet(0.05, 0.05, 0.05, 0.0, samples=0)
+    res = design_vhc(robot.dynamics, "sine", "torque", cons, robust=ms)
+    assert res.success and res.converged, res.message
+    alone = MismatchSet(0.0, 0.0, 0.0, 0.0, samples=0)
+    nominal = design_vhc(robot.dynamics, "sine", "torque", cons, robust=alone)
+    assert nominal.success
+
+    def worst(result):  # type: ignore[no-untyped-def]
+        out = []
+        for p in ms.plants(robot.params):
+            rd = ReducedDynamics(Robot(p).dynamics, result.vhc)
+            m = evaluate_design(rd, result.launch_speed, points=4001)[0]
+            out.append(m)
+        return out
+
+    for m in worst(res):
+        assert m["friction"] <= 0.5 * (1 + 2e-3)
+        assert m["torque"] <= 0.05 * (1 + 2e-3)
+        assert m["speed_min"] >= 1.0 * (1 - 1e-2)
+        assert m["normal_force_min"] > 0
+    violated = [
+        m
+        for m in worst(nominal)
+        if "friction" not in m
+        or m["friction"] > 0.5
+        or m["torque"] > 0.05
+        or m["speed_min"] < 1.0
+        or m["normal_force_min"] <= 0
+    ]
+    assert violated
+    assert np.isfinite(res.value)
