@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
-import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -16,7 +13,7 @@ from butterfly_robot.control import (
     solve_periodic_dare,
     stabilizer_from_config,
 )
-from butterfly_robot.model._casadi import sx_function
+from butterfly_robot.control.return_map import return_map_jacobian
 
 
 @pytest.fixture(scope="module")
@@ -77,95 +74,10 @@ def test_sampled_multipliers_match_a_finite_difference_return_map(stab) -> None:
     to the section ``varphi = varphi_0 + P`` by central differences: its eigenvalues
     are the sampled-data multipliers of the same gains.
     """
-    design, rd, ctrl = stab.design, stab.reduced, stab.controller
-    lin = design.linearization
-    dyn = rd.dynamics
-    geo = dyn.geometry
-    s = dyn.sym
-    f = sx_function("f", [s.xi, s.u], [s.xi_dot()])
-    # u*(phase) on the controller's own phase grid, as a periodic spline.
-    grid = ctrl.phase_grid
-    phi_grid = geo.phi_from_varphi(ctrl.phase_origin + grid)
-    vd_grid = np.sqrt(ctrl.speed_squared_table)
-    u_grid = np.asarray(
-        lin._f_torque_row(phi_grid[None], vd_grid[None], rd.parameter_values)[0]
-    ).ravel()
-    u_grid[-1] = u_grid[0]
-    u_star = ca.interpolant("u_star", "bspline", [grid.tolist()], u_grid.tolist())
-    h, n_sub = 1e-3, 4
-    period_phase = rd.period
-    target = lin.varphi0 + period_phase
-    # One tick as one CasADi function of (x, du, dt): RK4, torque du + u*(phase).
-    x_s, du_s, dt_s = ca.SX.sym("x", 4), ca.SX.sym("du"), ca.SX.sym("dt")
-
-    def deriv(x: ca.SX) -> ca.SX:
-        varphi = ca.substitute(s.geo.g, s.geo.phi, x[1])
-        phase = (
-            varphi
-            - ctrl.phase_origin
-            - period_phase * ca.floor((varphi - ctrl.phase_origin) / period_phase)
-        )
-        return f(x, du_s + u_star(phase))
-
-    x = x_s
-    step = dt_s / n_sub
-    for _ in range(n_sub):
-        k1 = deriv(x)
-        k2 = deriv(x + step / 2 * k1)
-        k3 = deriv(x + step / 2 * k2)
-        k4 = deriv(x + step * k3)
-        x = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    f_tick = ca.Function("tick", [x_s, du_s, dt_s], [x])
-    varphi_of = sx_function("varphi", [s.geo.phi], [s.geo.g])
-
-    def tick(x: np.ndarray, du: float, dt: float) -> np.ndarray:
-        return np.asarray(f_tick(x, du, dt)).ravel()
-
-    f_ustar = sx_function(
-        "u_star_of_phi",
-        [s.geo.phi],
-        [
-            u_star(
-                s.geo.g
-                - ctrl.phase_origin
-                - period_phase * ca.floor((s.geo.g - ctrl.phase_origin) / period_phase)
-            )
-        ],
-    )
-
-    phi0 = float(geo.phi_from_varphi(lin.varphi0))
-    th_row = [
-        float(v)
-        for v in sx_function("abg", [s.geo.phi, rd.p], list(rd.f_abg(s.geo.phi, rd.p)))(
-            phi0, rd.parameter_values
-        )
-    ]
-    theta0, theta1 = th_row[6], th_row[7]
-    ystar0 = float(ctrl.speed_squared_table[0])
-
-    def return_map(xp: np.ndarray) -> np.ndarray:
-        vd = math.sqrt(ystar0 + xp[2])
-        x = np.array([theta0 + xp[0], phi0, theta1 * vd + xp[1], vd])
-        while True:
-            du = ctrl.torque_internal(0.0, x) - float(f_ustar(x[1]))
-            xn = tick(x, du, h)
-            if float(varphi_of(xn[1])) >= target:
-                break
-            x = xn
-        lo, hi = 0.0, h  # the crossing inside the last tick, the torque still held
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if float(varphi_of(tick(x, du, mid)[1])) >= target else (mid, hi)
-        return ctrl.transverse_internal(tick(x, du, 0.5 * (lo + hi)))
-
-    eps = np.array([1e-5, 1e-4, 1e-3])
-    jac = np.empty((3, 3))
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = eps[j]
-        jac[:, j] = (return_map(e) - return_map(-e)) / (2 * eps[j])
+    design = stab.design
+    jac = return_map_jacobian(stab.controller, 1000.0, feedforward="continuous")
     mu_fd = np.sort_complex(np.linalg.eigvals(jac))
-    mu = np.sort_complex(sampled_multipliers(lin, h, _gain(design)))
+    mu = np.sort_complex(sampled_multipliers(design.linearization, 1e-3, _gain(design)))
     assert np.max(np.abs(mu_fd - mu) / np.abs(mu)) < 1e-3
 
 

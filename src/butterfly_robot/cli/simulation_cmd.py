@@ -153,7 +153,7 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
     from butterfly_robot.planning import nominal_orbit
 
     cfg = load_config(args.config)
-    stab = stabilizer_from_config(cfg)
+    stab = stabilizer_from_config(cfg, control_rate=args.control_rate)
     orbit = nominal_orbit(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     summary = stab.design.summary()
     on_frame = bool(orbit.summary()["stays_on_frame"])
@@ -275,6 +275,14 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
 
     p = sub.add_parser("stabilize", help="transverse linearization and periodic Riccati design")
     common(p)
+    p.add_argument(
+        "--control-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="design for the torque held at this rate (sampled-data multipliers); "
+        "default: continuous feedback",
+    )
     p.set_defaults(func=_cmd_stabilize)
 
     p = sub.add_parser("robustness", help="Monte-Carlo study of the realistic stabilized loop")

@@ -67,6 +67,10 @@ FRICTION_SMOOTHING = 1e-2
 INTERRUPT_EVERY = 100
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
+#: Default acceleration uncertainty of the observer (rad/s^2). Chosen by 30-run
+#: realistic studies of examples/robust_orbit.toml (docs/stabilization.md): held in
+#: 2/30 runs at 0.5, 15/30 at 0.1, 18/30 at 0.05 (with the disturbance estimate).
+SIGMA_ACC = 0.05
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
 #: Largest |mismatch| of one plant parameter (a fraction).
@@ -168,7 +172,7 @@ class LoopOptions:
     viscous: float = 0.0
     mismatch: Mismatch = field(default_factory=Mismatch)
     mu: float | None = None
-    sigma_acc: float = 0.5
+    sigma_acc: float = SIGMA_ACC
     disturbance_sigma: float | None = None
     sample_dt: float = 0.01
     seed: int = 0
