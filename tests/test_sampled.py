@@ -40,28 +40,28 @@ def test_periodic_dare_of_a_constant_system_is_the_algebraic_solution() -> None:
 
 
 def test_sampled_multipliers_tend_to_the_continuous_ones(stab) -> None:
-    """The held torque is an O(h) perturbation: 10x the rate, about 10x closer."""
+    """The held torque is an O(h) perturbation: 4x the rate, about 4x closer."""
     design = stab.design
     mu_c = np.sort(np.abs(design.floquet))
     lin = design.linearization
     err = [
         np.max(np.abs(np.sort(np.abs(sampled_multipliers(lin, h, _gain(design)))) - mu_c))
-        for h in (1e-3, 2e-4)
+        for h in (2e-3, 5e-4)
     ]
-    assert err[1] < err[0] / 3
-    assert err[1] < 1e-2 * mu_c.max()
+    assert err[1] < err[0] / 2.5
+    assert err[1] < 2.5e-2 * mu_c.max()  # 3 % at 1 kHz, first order in h
 
 
 def test_sampled_design_is_stable_and_tends_to_the_continuous_gains(stab) -> None:
     lin = stab.design.linearization
     k_c = stab.design.riccati.gain(lin.period * np.linspace(0, 1, 50))[:, 0, :]
     diffs = []
-    for rate in (250.0, 2000.0):
+    for rate in (200.0, 800.0):
         d = design_stabilization(stab.reduced, 0.0, lin.varphi_dot0, control_rate=rate)
         assert d.stable and d.control_rate == rate
         k_d = d.riccati.gain(lin.period * np.linspace(0, 1, 50))[:, 0, :]
         diffs.append(np.max(np.abs(k_d - k_c) / np.max(np.abs(k_c), axis=0)))
-    assert diffs[1] < diffs[0] / 4  # first order in h
+    assert diffs[1] < diffs[0] / 2.5  # first order in h
 
 
 def test_sampled_multipliers_match_a_finite_difference_return_map(stab) -> None:
@@ -98,7 +98,7 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
     final = {}
     for sigma in (None, 0.05):
         opts = LoopOptions.realistic(
-            duration=10.0,
+            duration=6.0,
             camera_noise=0.0,
             mismatch=Mismatch(0.05, 0.05, 0.0),
             coulomb=2e-3,

@@ -59,8 +59,7 @@ class MismatchSet:
     launch_error : float
         Largest relative error of the launch speed each plant must absorb unaided
         (default 0: the feedback absorbs it). On the default robot no sine VHC takes
-        +-10 % with +-5 % plants: the slow launch needs a speed the fast one leaves the
-        frame at (``docs/stabilization.md``).
+        +-10 % with +-5 % plants (``docs/decisions.md``).
 
     Notes
     -----
