@@ -101,3 +101,19 @@ def test_robust_design_keeps_the_margins_on_every_plant() -> None:
     ]
     assert violated
     assert np.isfinite(res.value)
+
+
+@pytest.mark.parametrize(
+    ("flag", "value"),
+    [
+        ("--mismatch-set", "-1"),
+        ("--launch-error", "0.9"),
+        ("--robust-samples", "-2"),
+        ("--torque-fraction", "0"),
+    ],
+)
+def test_design_vhc_robust_refuses_bad_flags_by_name(flag, value, capsys) -> None:
+    from butterfly_robot.cli.main import main
+
+    assert main(["design-vhc", "--robust", flag, value]) == 2
+    assert flag in capsys.readouterr().err

@@ -117,3 +117,14 @@ def test_offset_free_needs_the_observer() -> None:
     with pytest.raises(ValueError, match="needs the observer"):
         LoopOptions(disturbance_sigma=0.05)
     assert LoopOptions(disturbance_sigma=0.0).disturbance_sigma is None
+
+
+def test_stabilize_reports_the_sampled_design(capsys) -> None:
+    import json
+
+    from butterfly_robot.cli.main import main
+
+    assert main(["stabilize", "--control-rate", "1000", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["design"].startswith("sampled") and out["control_rate_hz"] == 1000.0
+    assert out["stable"] and out["floquet_abs_max"] < 1

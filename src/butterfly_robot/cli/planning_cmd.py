@@ -96,17 +96,33 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
     mu_max = args.mu_max
     robust = None
     if args.robust:
+        from butterfly_robot._checks import integer, real
         from butterfly_robot.planning.robust import MismatchSet
 
-        rel = args.mismatch_set
+        rel = real("mismatch_set", args.mismatch_set, lo=0.0, hi=0.3, label="`--mismatch-set`")
         robust = MismatchSet(
-            rel, rel, rel, rel, samples=args.robust_samples, launch_error=args.launch_error
+            rel,
+            rel,
+            rel,
+            rel,
+            samples=integer(
+                "robust_samples", args.robust_samples, lo=0, label="`--robust-samples`"
+            ),
+            launch_error=real(
+                "launch_error", args.launch_error, lo=0.0, hi=0.5, label="`--launch-error`"
+            ),
         )
         if mu_max is None:
             mu_max = hw.friction_coefficient - hw.friction_margin
-        if not 0 < args.torque_fraction <= 1:
-            raise ValueError(f"`--torque-fraction` must be in (0, 1], got {args.torque_fraction}")
-        torque_limit = torque_limit * args.torque_fraction
+        fraction = real(
+            "torque_fraction",
+            args.torque_fraction,
+            lo=0.0,
+            hi=1.0,
+            lo_open=True,
+            label="`--torque-fraction`",
+        )
+        torque_limit = torque_limit * fraction
     cons = DesignConstraints(
         normal_force_margin=args.normal_force_margin,
         mu_max=mu_max,
