@@ -52,6 +52,7 @@ def test_sampled_multipliers_tend_to_the_continuous_ones(stab) -> None:
     assert err[1] < 2.5e-2 * mu_c.max()  # 3 % at 1 kHz, first order in h
 
 
+@pytest.mark.slow
 def test_sampled_design_is_stable_and_tends_to_the_continuous_gains(stab) -> None:
     lin = stab.design.linearization
     k_c = stab.design.riccati.gain(lin.period * np.linspace(0, 1, 50))[:, 0, :]
