@@ -117,3 +117,20 @@ def test_design_vhc_robust_refuses_bad_flags_by_name(flag, value, capsys) -> Non
 
     assert main(["design-vhc", "--robust", flag, value]) == 2
     assert flag in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["recommended_defaults", "second_robot_recommended"])
+def test_recommended_motions_are_within_the_hardware_on_the_nominal_plant(name) -> None:
+    """The robust designs shipped as examples: their nominal orbit rolls one way, stays
+    on the frame and keeps the [hardware] margins (the design kept them on every plant)."""
+    from pathlib import Path
+
+    from butterfly_robot import load_config
+    from butterfly_robot.planning import plan
+
+    cfg = load_config(Path(__file__).parents[1] / "examples" / f"{name}.toml")
+    result = plan(cfg)
+    assert result.within_hardware, result.to_dict()
+    summary = result.to_dict()
+    assert summary["stays_on_frame"] and summary["rolls_one_way"]
+    assert summary["friction_coefficient_required"] <= 0.5
