@@ -266,7 +266,9 @@ def run_study(
         opts = loop_options(
             config.loop, realistic=True, duration=3.0 if quick else 60.0, mu=0.6, sample_dt=0.005
         )
-        realistic = simulate_closed_loop(robot, stab.controller, x0, opts)
+        # The gains of the loop that runs: the torque held at the control rate.
+        held = stabilizer_from_config(config, control_rate=opts.control_rate)
+        realistic = simulate_closed_loop(robot, held.controller, x0, opts)
     step("robustness")
     if stab is not None:
         spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
