@@ -9,7 +9,6 @@ import scipy.linalg as sla
 from butterfly_robot import RobotConfig
 from butterfly_robot.control import (
     design_stabilization,
-    sampled_multipliers,
     solve_periodic_dare,
     stabilizer_from_config,
 )
@@ -19,10 +18,6 @@ from butterfly_robot.control.return_map import return_map_jacobian
 @pytest.fixture(scope="module")
 def stab():
     return stabilizer_from_config(RobotConfig())
-
-
-def _gain(design):
-    return lambda t: design.riccati.gain(t)[..., 0, :]
 
 
 def test_periodic_dare_of_a_constant_system_is_the_algebraic_solution() -> None:
@@ -43,10 +38,9 @@ def test_sampled_multipliers_tend_to_the_continuous_ones(stab) -> None:
     """The held torque is an O(h) perturbation: 4x the rate, about 4x closer."""
     design = stab.design
     mu_c = np.sort(np.abs(design.floquet))
-    lin = design.linearization
     err = [
-        np.max(np.abs(np.sort(np.abs(sampled_multipliers(lin, h, _gain(design)))) - mu_c))
-        for h in (2e-3, 5e-4)
+        np.max(np.abs(np.sort(np.abs(design.sampled_multipliers(rate))) - mu_c))
+        for rate in (500.0, 2000.0)
     ]
     assert err[1] < err[0] / 2.5
     assert err[1] < 2.5e-2 * mu_c.max()  # 3 % at 1 kHz, first order in h
@@ -78,7 +72,7 @@ def test_sampled_multipliers_match_a_finite_difference_return_map(stab) -> None:
     design = stab.design
     jac = return_map_jacobian(stab.controller, 1000.0, feedforward="continuous")
     mu_fd = np.sort_complex(np.linalg.eigvals(jac))
-    mu = np.sort_complex(sampled_multipliers(design.linearization, 1e-3, _gain(design)))
+    mu = np.sort_complex(design.sampled_multipliers(1000.0))
     assert np.max(np.abs(mu_fd - mu) / np.abs(mu)) < 1e-3
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -73,8 +74,6 @@ def _cmd_analyze_vhc(args: argparse.Namespace) -> int:
 
 
 def _design_progress(evaluations: int) -> None:
-    import sys
-
     if evaluations % 10 == 0:
         print(f"\r  {evaluations} candidates evaluated", end="", file=sys.stderr, flush=True)
 
@@ -145,9 +144,7 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
         progress=_design_progress if robust is not None and not args.json else None,
     )
     if robust is not None and not args.json:
-        import sys
-
-        print(file=sys.stderr)
+        print(file=sys.stderr)  # end the progress line
     data = res.to_dict()
     if res.success and res.vhc is not None:
         from butterfly_robot.config import LaunchState

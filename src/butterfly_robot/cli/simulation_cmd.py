@@ -57,33 +57,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
     sampled = args.realistic or bool(overrides) or bool(cfg.loop)
-    controller: Any
-    if args.controller == "stabilizing":
-        from butterfly_robot.control import stabilizer_from_config
-
-        rate = None
-        if sampled:
-            from butterfly_robot.simulation.closed_loop import loop_options
-
-            # Gains for the loop that runs: the torque held at its control rate.
-            rate = loop_options(cfg.loop, realistic=args.realistic, **overrides).control_rate
-        stab = stabilizer_from_config(cfg, control_rate=rate)
-        robot, reduced, controller = stab.robot, stab.reduced, stab.controller
-    else:
-        if sampled:
-            raise ValueError(
-                "the realistic loop (--realistic and its flags) needs --controller stabilizing"
-            )
-        from butterfly_robot.model import Robot
-        from butterfly_robot.planning import ReducedDynamics
-
-        robot = Robot(cfg.params)
-        reduced = ReducedDynamics(robot.dynamics, cfg.vhc)
-        controller = FeedForward(reduced) if args.controller == "feedforward" else ZeroTorque()
-    x0 = on_constraint(reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + args.speed_error))
-    x0[0] += args.theta_error
+    if sampled and args.controller != "stabilizing":
+        raise ValueError(
+            "the realistic loop (--realistic and its flags) needs --controller stabilizing"
+        )
+    opts = None
     if sampled:
-        from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+        from butterfly_robot.simulation.closed_loop import loop_options
 
         # The sampled loop steps RK4 at the control rate and clamps the torque: the ideal
         # loop's tolerance and end-the-run limit do not exist there.
@@ -107,6 +87,26 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             check_contact=not args.no_contact_check,
             **overrides,
         )
+    controller: Any
+    if args.controller == "stabilizing":
+        from butterfly_robot.control import stabilizer_from_config
+
+        # Gains for the loop that runs: the torque held at its control rate, or continuous.
+        rate = None if opts is None else opts.control_rate
+        stab = stabilizer_from_config(cfg, control_rate=rate)
+        robot, reduced, controller = stab.robot, stab.reduced, stab.controller
+    else:
+        from butterfly_robot.model import Robot
+        from butterfly_robot.planning import ReducedDynamics
+
+        robot = Robot(cfg.params)
+        reduced = ReducedDynamics(robot.dynamics, cfg.vhc)
+        controller = FeedForward(reduced) if args.controller == "feedforward" else ZeroTorque()
+    x0 = on_constraint(reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + args.speed_error))
+    x0[0] += args.theta_error
+    if opts is not None:
+        from butterfly_robot.simulation.closed_loop import simulate_closed_loop
+
         result = simulate_closed_loop(robot, controller, x0, opts)
     else:
         sim_opts = SimulationOptions(
@@ -124,7 +124,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         progress.close()
     from butterfly_robot.simulation.verdict import judge, with_verdict
 
-    limit = opts.torque_limit if sampled else sim_opts.torque_limit
+    limit = opts.torque_limit if opts is not None else sim_opts.torque_limit
     verdict = judge(
         result, reduced, (cfg.launch.varphi, cfg.launch.varphi_dot), cfg.hold, torque_limit=limit
     )

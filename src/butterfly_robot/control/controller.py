@@ -53,12 +53,13 @@ class StabilizationDesign:
         those of continuous feedback.
     period : float
         Orbit period (s).
-    control_rate : float or None
-        Ticks per second the gains were designed for (zero-order hold); ``None``:
-        continuous feedback.
+    linearization : TransverseLinearization
     floquet_continuous : ndarray, shape (3,)
         Multipliers of the same gains applied continuously (equal to ``floquet`` for a
         continuous design).
+    control_rate : float or None
+        Ticks per second the gains were designed for (zero-order hold); ``None``:
+        continuous feedback.
     """
 
     q: FloatArray
@@ -67,8 +68,8 @@ class StabilizationDesign:
     floquet: FloatArray
     period: float
     linearization: TransverseLinearization
+    floquet_continuous: FloatArray
     control_rate: float | None = None
-    floquet_continuous: FloatArray | None = None
 
     def sampled_multipliers(self, control_rate: float) -> FloatArray:
         """Multipliers of these gains with the torque held at ``control_rate`` (Hz)."""
@@ -91,13 +92,7 @@ class StabilizationDesign:
             "floquet_abs_max": float(np.max(np.abs(self.floquet))),
             "design": "continuous" if self.control_rate is None else "sampled (zero-order hold)",
             "control_rate_hz": self.control_rate,
-            "floquet_abs_max_continuous": float(
-                np.max(
-                    np.abs(
-                        self.floquet if self.floquet_continuous is None else self.floquet_continuous
-                    )
-                )
-            ),
+            "floquet_abs_max_continuous": float(np.max(np.abs(self.floquet_continuous))),
             "stable": self.stable,
             "gain_min": k.min(axis=0).tolist(),
             "gain_max": k.max(axis=0).tolist(),
@@ -143,12 +138,12 @@ def design_stabilization(
     if control_rate is None:
         ric = solve_periodic_riccati(a_of, b_of, lin.period, qm, rm)
         mult = floquet_multipliers(a_of, b_of, ric)
-        return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, None, mult)
+        return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, mult)
     rate = real("control_rate", control_rate, lo=0.0, lo_open=True, error=ValueError)
     ric = design_sampled(lin, rate, qm, float(rm[0, 0]))
     mult = sampled_multipliers(lin, 1.0 / rate, lambda t: ric.gain(t)[..., 0, :])
     mult_c = floquet_multipliers(a_of, b_of, ric)
-    return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, rate, mult_c)
+    return StabilizationDesign(qm, rm, ric, mult, lin.period, lin, mult_c, rate)
 
 
 class TransverseController:
@@ -223,7 +218,7 @@ class TransverseController:
         x_perp = ca.vertcat(y, yd, big_i)
         kvec = ca.vertcat(*(k(phase) for k in k_int))
         v = -ca.dot(kvec, x_perp)
-        u, _ = TransverseLinearization._pfl(rd, xi, v)
+        u, _, _ = TransverseLinearization._pfl(rd, xi, v)
         self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
         self._f_torque = sx_function("u_stab_torque", [xi, rd.p], [u])
 

@@ -158,6 +158,8 @@ class LatencyEKF:
         self.q = np.diag(q_diag)
         q_enc = 2 * math.pi / settings.encoder_counts
         self.r_enc = q_enc**2 / 12
+        self._h_enc = np.zeros(n)  # the encoder reads theta
+        self._h_enc[0] = 1.0
         geo = dynamics.sym.geo
         f_cam = sx_function("cam", [geo.phi], [geo.g, geo.g_prime, ca.norm_2(geo.rho)])
         if compiled:
@@ -210,9 +212,7 @@ class LatencyEKF:
     def _encoder(
         self, x: FloatArray, p: FloatArray, theta_meas: float
     ) -> tuple[FloatArray, FloatArray]:
-        h_row = np.zeros(self.n)
-        h_row[0] = 1.0
-        return self._update_scalar(x, p, h_row, theta_meas - x[0], self.r_enc)
+        return self._update_scalar(x, p, self._h_enc, theta_meas - x[0], self.r_enc)
 
     def step(self, u_prev: float, theta_meas: float) -> FloatArray:
         """Predict over the last period (torque ``u_prev``) and apply the encoder reading."""

@@ -91,11 +91,7 @@ def sampled_transverse_system(
         raise ValueError("`durations` must be > 0")
     n = t0.size
 
-    def rhs(t: FloatArray, m: FloatArray) -> FloatArray:
-        a, b = lin.matrices(t)
-        _, lb, g = lin.torque_channel(t)
-        bu = b * lb[:, None]
-        au = a - bu[:, :, None] * g[:, None, :]
+    def rhs(au: FloatArray, bu: FloatArray, m: FloatArray) -> FloatArray:
         out = au @ m
         out[:, :, 3] += bu
         return out
@@ -105,13 +101,19 @@ def sampled_transverse_system(
     dt = dur / SUBSTEPS
     dtm = dt[:, None, None]
     t = t0.copy()
+    # The system is linear in m: RK4's two middle stages share their matrices, and the
+    # end of one substep is the start of the next.
+    start = lin.held_torque_system(t)
     for _ in range(SUBSTEPS):
-        k1 = rhs(t, m)
-        k2 = rhs(t + dt / 2, m + dtm / 2 * k1)
-        k3 = rhs(t + dt / 2, m + dtm / 2 * k2)
-        k4 = rhs(t + dt, m + dtm * k3)
+        mid = lin.held_torque_system(t + dt / 2)
+        end = lin.held_torque_system(t + dt)
+        k1 = rhs(*start, m)
+        k2 = rhs(*mid, m + dtm / 2 * k1)
+        k3 = rhs(*mid, m + dtm / 2 * k2)
+        k4 = rhs(*end, m + dtm * k3)
         m = m + dtm / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         t = t + dt
+        start = end
     phi, gamma = m[:, :, :3], m[:, :, 3]
     _, lb0, g0 = lin.torque_channel(t0)
     ad = phi + gamma[:, :, None] * g0[:, None, :]

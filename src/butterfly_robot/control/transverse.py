@@ -89,7 +89,7 @@ class TransverseLinearization:
         v = ca.SX.sym("v")
         alpha, beta, gamma, _, _, _, th, th1, _ = reduced.f_abg(phi, p)
         xi = ca.vertcat(th + y, phi, th1 * vd + yd, vd)
-        _, qdd = self._pfl(reduced, xi, v)
+        _, qdd, _ = self._pfl(reduced, xi, v)
         jdot = 2 * vd * (qdd[1] + (beta * (vd**2 - i_sym) + gamma) / alpha)
         args = ca.vertcat(y, yd, i_sym, vd, v)
         grad = ca.jacobian(jdot, args)
@@ -98,8 +98,7 @@ class TransverseLinearization:
         self._f_row3 = sx_function("row3", [phi, vd, p], [grad0])
         # The torque channel, for the sampled-data design (torque held, not v):
         # u_ff = PFL torque for v = 0, its gradient G in (y, y_dot, I), and L b.
-        u_ff, _ = self._pfl(reduced, xi, ca.DM(0.0))
-        lb = self._lb(reduced, xi)
+        u_ff, _, lb = self._pfl(reduced, xi, ca.DM(0.0))
         g_row = ca.jacobian(u_ff, ca.vertcat(y, yd, vd))
         g_row = ca.horzcat(g_row[0], g_row[1], g_row[2] / (2 * vd))
         sub = ca.vertcat(y, yd)
@@ -107,8 +106,9 @@ class TransverseLinearization:
         self._f_torque_row = sx_function("torque_row", [phi, vd, p], outs)
 
     @staticmethod
-    def _pfl(reduced: ReducedDynamics, xi: Any, v: Any) -> tuple[Any, Any]:
-        """Torque that gives ``y_dd = v`` at internal state ``xi``, and the resulting ``q_dd``."""
+    def _pfl(reduced: ReducedDynamics, xi: Any, v: Any) -> tuple[Any, Any, Any]:
+        """Torque that gives ``y_dd = v`` at internal state ``xi``, the resulting ``q_dd``,
+        and ``L b``, the gain from the torque to ``y_dd``."""
         s = reduced.dynamics.sym
         sub_from = s.xi
         mass = ca.substitute(s.mass, sub_from, xi)
@@ -118,16 +118,9 @@ class TransverseLinearization:
         a = -minv @ cq
         b = minv @ ca.DM([1, 0])
         lvec = ca.horzcat(1, -th1)
-        u = (v - lvec @ a + th2 * xi[3] ** 2) / (lvec @ b)
-        return u, a + b * u
-
-    @staticmethod
-    def _lb(reduced: ReducedDynamics, xi: Any) -> Any:
-        """``L b``: the gain from the torque to ``y_dd`` at internal state ``xi``."""
-        s = reduced.dynamics.sym
-        mass = ca.substitute(s.mass, s.xi, xi)
-        _, _, _, _, _, _, _, th1, _ = reduced.f_abg(xi[1], reduced.p)
-        return ca.horzcat(1, -th1) @ ca.solve(mass, ca.DM([1, 0]))
+        lb = lvec @ b
+        u = (v - lvec @ a + th2 * xi[3] ** 2) / lb
+        return u, a + b * u, lb
 
     # -- along the orbit ---------------------------------------------------------------
     def orbit_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -142,7 +135,11 @@ class TransverseLinearization:
     def matrices(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """``A(t)``, ``B(t)`` at times ``t``: shapes ``(..., 3, 3)`` and ``(..., 3)``."""
         tt = np.asarray(t, dtype=float)
-        phi, vd = self.orbit_state(tt.reshape(-1))
+        return self._matrices_at(tt.shape, *self.orbit_state(tt.reshape(-1)))
+
+    def _matrices_at(
+        self, shape: tuple[int, ...], phi: FloatArray, vd: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         rows = np.asarray(
             self._f_row3(phi.reshape(1, -1), vd.reshape(1, -1), self.reduced.parameter_values)
         ).reshape(-1, 5)
@@ -155,7 +152,7 @@ class TransverseLinearization:
         b = np.zeros((n, 3))
         b[:, 1] = 1.0
         b[:, 2] = rows[:, 4]
-        return a.reshape((*tt.shape, 3, 3)), b.reshape((*tt.shape, 3))
+        return a.reshape((*shape, 3, 3)), b.reshape((*shape, 3))
 
     def torque_channel(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The torque channel along the orbit at times ``t`` (s).
@@ -171,13 +168,28 @@ class TransverseLinearization:
             linearizing torque for ``v = 0`` (N m per unit of ``(y, y_dot, I)``).
         """
         tt = np.asarray(t, dtype=float)
-        phi, vd = self.orbit_state(tt.reshape(-1))
+        return self._torque_at(tt.shape, *self.orbit_state(tt.reshape(-1)))
+
+    def _torque_at(
+        self, shape: tuple[int, ...], phi: FloatArray, vd: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         pv = self.reduced.parameter_values
         u_s, lb, g = (
             np.asarray(o) for o in self._f_torque_row(phi.reshape(1, -1), vd.reshape(1, -1), pv)
         )
         # CasADi maps a 1 x 3 output over N columns into 1 x 3N.
-        return u_s.reshape(tt.shape), lb.reshape(tt.shape), g.reshape((*tt.shape, 3))
+        return u_s.reshape(shape), lb.reshape(shape), g.reshape((*shape, 3))
+
+    def held_torque_system(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``A_u = A - B Lb G`` and ``B_u = B Lb`` at times ``t``: the transverse system
+        with the torque deviation ``u - u*`` as input (``control/sampled.py``), from one
+        evaluation of the orbit. Shapes ``(..., 3, 3)`` and ``(..., 3)``."""
+        tt = np.asarray(t, dtype=float)
+        phi, vd = self.orbit_state(tt.reshape(-1))
+        a, b = self._matrices_at(tt.shape, phi, vd)
+        _, lb, g = self._torque_at(tt.shape, phi, vd)
+        bu = b * lb[..., None]
+        return a - bu[..., :, None] * g[..., None, :], bu
 
     def open_loop_monodromy(self, rtol: float = 1e-10) -> FloatArray:
         """Monodromy matrix of ``dx/dt = A(t) x`` over one period (v = 0)."""

@@ -384,12 +384,14 @@ def design_vhc(
     scan: list[tuple[bool, float, FloatArray]] = []
     for s in starts:
         s = np.asarray(s, dtype=float)
-        vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
-        if robust is not None:
-            # The slowest launch of the slowest-to-start plant must still roll.
+        if robust is None:
+            vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
+        else:
+            # The slowest launch of the slowest-to-start plant must still roll (a launch
+            # at rest never rolls: only the plant's own metrics are computed).
             worst = max(
-                pm[0].get("min_launch_speed", vmin)
-                for pm in (plant_margins(b.with_parameters(s), [vmin]) for b in plant_bases)
+                plant_margins(b.with_parameters(s), [0.0])[0].get("min_launch_speed", 0.0)
+                for b in plant_bases
             )
             vmin = worst / (1 - robust.launch_error)
         for margin in LAUNCH_MARGINS:

@@ -102,14 +102,14 @@ class MismatchSet:
         """The plants' parameters, nominal first."""
         out = []
         for dm, dr, dj, df in self.errors():
+            if dm == dr == dj == df == 0.0:
+                out.append(params)
+                continue
             mass = params.ball.mass * (1 + dm)
             radius = params.ball.radius * (1 + dr)
             # The thin-shell bound, with the slack the parameters themselves are allowed.
             bound = thin_shell_inertia(mass, radius) * (1 + INERTIA_SLACK)
             inertia = min(params.ball.inertia * (1 + dj), bound)
-            if dm == dr == dj == df == 0.0:
-                out.append(params)
-                continue
             ball = replace(params.ball, mass=mass, radius=radius, inertia=inertia)
             out.append(replace(params, ball=ball, frame_inertia=params.frame_inertia * (1 + df)))
         return out

@@ -172,17 +172,24 @@ def _one_run(
 
     spec = RobustnessSpec(**spec_dict)
     cfg = RobotConfig.from_dict(json.loads(config_json))
-    # The gains are designed for the loop that runs: held at the control rate, or not.
-    rate = (
+    d_theta, d_speed, m1, m2, m3 = draws
+    opts = (
         None
         if spec.loop == "continuous"
-        else loop_options(cfg.loop, realistic=spec.loop == "realistic").control_rate
+        else loop_options(
+            cfg.loop,
+            realistic=spec.loop == "realistic",
+            duration=spec.duration,
+            mu=spec.mu,
+            seed=spec.seed * 100_003 + index,
+            mismatch=Mismatch(m1, m2, m3),
+        )
     )
-    stab = _stabilizer(config_json, rate)
-    d_theta, d_speed, m1, m2, m3 = draws
+    # The gains are designed for the loop that runs: held at the control rate, or not.
+    stab = _stabilizer(config_json, None if opts is None else opts.control_rate)
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot * (1 + d_speed))
     x0[0] += d_theta
-    if spec.loop == "continuous":
+    if opts is None:
         res = simulate(
             stab.robot,
             stab.controller,
@@ -195,20 +202,12 @@ def _one_run(
         xi_end = stab.robot.dynamics.to_internal(res.states[-1])
         x_perp_end = stab.controller.transverse_internal(xi_end)
     else:
-        opts = loop_options(
-            cfg.loop,
-            realistic=spec.loop == "realistic",
-            duration=spec.duration,
-            mu=spec.mu,
-            seed=spec.seed * 100_003 + index,
-            mismatch=Mismatch(m1, m2, m3),
-        )
         res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
         rolled = bool(res.metadata["rolled_one_way"])
         x_perp_end = res.metadata["transverse_error_final"]
     from butterfly_robot.simulation.verdict import judge
 
-    limit = None if spec.loop == "continuous" else opts.torque_limit
+    limit = None if opts is None else opts.torque_limit
     verdict = judge(
         res, stab.reduced, (cfg.launch.varphi, cfg.launch.varphi_dot), cfg.hold, torque_limit=limit
     )
