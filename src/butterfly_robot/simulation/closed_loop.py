@@ -68,8 +68,9 @@ INTERRUPT_EVERY = 100
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
 #: Default acceleration uncertainty of the observer (rad/s^2). Chosen by 30-run
-#: realistic studies of examples/robust_orbit.toml (docs/stabilization.md): held in
-#: 2/30 runs at 0.5, 15/30 at 0.1, 18/30 at 0.05 (with the disturbance estimate).
+#: realistic studies of examples/robust_orbit.toml with ``[loop] observer_sigma_acc``
+#: set (``butterfly-robot robustness --runs 30 --theta-error 0.05 --speed-error 0.1``,
+#: disturbance estimate on): held in 2/30 runs at 0.5, 15/30 at 0.1, 18/30 at 0.05.
 SIGMA_ACC = 0.05
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
