@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 
-__all__ = ["EKFSettings", "LatencyEKF", "rk4_step_function"]
+__all__ = ["EKFSettings", "LatencyEKF", "ekf_functions", "process_noise", "rk4_step_function"]
 
 FloatArray = NDArray[np.float64]
 
@@ -80,15 +80,6 @@ def rk4_step_function(
 DISTURBANCE_STD0 = 5e-3
 
 
-def _augmented_step(dynamics: Dynamics, h: float) -> ca.Function:
-    """``(x_next, d x_next / d x) = step(x, u)`` for ``x = (xi, d)``: torque ``u + d``."""
-    step = rk4_step_function(dynamics, h, 2)
-    x = ca.SX.sym("x", 5)
-    u = ca.SX.sym("u")
-    xn = ca.vertcat(step(x[:4], u + x[4]), x[4])
-    return sx_function("rk4_step_d", [x, u], [xn, ca.densify(ca.jacobian(xn, x))])
-
-
 @dataclass(frozen=True)
 class EKFSettings:
     """Noise levels the filter assumes.
@@ -110,6 +101,67 @@ class EKFSettings:
     camera_noise: float = 5e-4
     encoder_counts: int = 8192
     disturbance_sigma: float | None = None
+
+
+def _augmented_step(dynamics: Dynamics, h: float) -> ca.Function:
+    """``(x_next, d x_next / d x) = step(x, u)`` for ``x = (xi, d)``: torque ``u + d``."""
+    step = rk4_step_function(dynamics, h, 2)
+    x = ca.SX.sym("x", 5)
+    u = ca.SX.sym("u")
+    xn = ca.vertcat(step(x[:4], u + x[4]), x[4])
+    return sx_function("rk4_step_d", [x, u], [xn, ca.densify(ca.jacobian(xn, x))])
+
+
+def ekf_functions(
+    dynamics: Dynamics, h: float, settings: EKFSettings, prefix: str = ""
+) -> tuple[ca.Function, ca.Function]:
+    """The filter's arithmetic as two CasADi functions (``P`` dense, column-major):
+
+    * ``ekf_predict(x, P, u) -> (x_next, F P F^T + Q)``: RK4 over ``h`` in 2 substeps,
+      ``F = d x_next / d x``;
+    * ``ekf_update(x, P, h, innov, r) -> (x + k innov, (I - k h^T) P (I - k h^T)^T +
+      r k k^T)`` with ``k = P h / (h^T P h + r)``: one scalar measurement, Joseph form
+      (stays symmetric and positive definite).
+
+    Every route (CasADi's virtual machine, the compiled library, the exported C
+    controller) evaluates these same expressions in the same order, so the three
+    agree bit for bit; a BLAS product would round differently on each machine, and the
+    realistic loop amplifies a last-digit difference to 1e-2 N m within seconds.
+    """
+    offset_free = settings.disturbance_sigma is not None
+    n = 5 if offset_free else 4
+    if offset_free:
+        step = _augmented_step(dynamics, h)
+    else:
+        step = rk4_step_function(dynamics, h, 2, jacobian=True)
+    x = ca.SX.sym("x", n)
+    p = ca.SX.sym("P", n, n)
+    u = ca.SX.sym("u")
+    xn, f = step(x, u)
+    q = ca.diag(ca.DM(process_noise(h, settings)))
+    pn = ca.mtimes(ca.mtimes(f, p), f.T) + q
+    predict = ca.Function(prefix + "ekf_predict", [x, p, u], [xn, ca.densify(pn)])
+    hr = ca.SX.sym("h", n)
+    innov = ca.SX.sym("innov")
+    r = ca.SX.sym("r")
+    ph = ca.mtimes(p, hr)
+    k = ph / (ca.dot(hr, ph) + r)
+    ikh = ca.SX.eye(n) - ca.mtimes(k, hr.T)
+    pu = ca.mtimes(ca.mtimes(ikh, p), ikh.T) + r * ca.mtimes(k, k.T)
+    update = ca.Function(
+        prefix + "ekf_update", [x, p, hr, innov, r], [ca.densify(x + k * innov), ca.densify(pu)]
+    )
+    return predict, update
+
+
+def process_noise(h: float, settings: EKFSettings) -> list[float]:
+    """Diagonal of ``Q`` per step: ``s h^3/3, s h^3/3, s h, s h`` (``s = sigma_acc^2``)
+    and, with the disturbance state, ``disturbance_sigma^2 h``."""
+    s2 = settings.sigma_acc**2
+    q_diag = [s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h]
+    if settings.disturbance_sigma is not None:
+        q_diag.append(settings.disturbance_sigma**2 * h)
+    return q_diag
 
 
 class LatencyEKF:
@@ -146,16 +198,7 @@ class LatencyEKF:
         self.offset_free = settings.disturbance_sigma is not None
         n = 5 if self.offset_free else 4
         self.n = n
-        step_fn = (
-            _augmented_step(dynamics, h)
-            if self.offset_free
-            else rk4_step_function(dynamics, h, 2, jacobian=True)
-        )
-        s2 = settings.sigma_acc**2
-        q_diag = [s2 * h**3 / 3, s2 * h**3 / 3, s2 * h, s2 * h]
-        if settings.disturbance_sigma is not None:
-            q_diag.append(settings.disturbance_sigma**2 * h)
-        self.q = np.diag(q_diag)
+        predict, update = ekf_functions(dynamics, h, settings)
         q_enc = 2 * math.pi / settings.encoder_counts
         self.r_enc = q_enc**2 / 12
         self._h_enc = np.zeros(n)  # the encoder reads theta
@@ -165,10 +208,11 @@ class LatencyEKF:
         if compiled:
             from butterfly_robot.compiled import compile_function
 
-            self.step_fn: Any = compile_function(step_fn)
+            self.predict_fn: Any = compile_function(predict)
+            self.update_fn: Any = compile_function(update)
             self.f_cam: Any = compile_function(f_cam)
         else:
-            self.step_fn, self.f_cam = step_fn, f_cam
+            self.predict_fn, self.update_fn, self.f_cam = predict, update, f_cam
         x0 = np.asarray(xi0, dtype=float).copy()
         p_init = np.asarray(p0, dtype=float).copy()
         if self.offset_free:
@@ -193,21 +237,16 @@ class LatencyEKF:
         return float(self.x[4]) if self.offset_free else 0.0
 
     def _predict(self, x: FloatArray, p: FloatArray, u: float) -> tuple[FloatArray, FloatArray]:
+        xn, pn = self.predict_fn(x, p, u)
         n = self.n
-        xn, jac = self.step_fn(x, u)
-        f = np.asarray(jac).reshape(n, n, order="F")  # compiled: flat, column-major
-        return np.asarray(xn).ravel(), f @ p @ f.T + self.q
+        # Compiled outputs are flat and column-major; CasADi's are DM matrices.
+        return np.asarray(xn).ravel(), np.asarray(pn).reshape(n, n, order="F")
 
     def _update_scalar(
         self, x: FloatArray, p: FloatArray, h_row: FloatArray, innov: float, r: float
     ) -> tuple[FloatArray, FloatArray]:
-        ph = p @ h_row
-        s = float(h_row @ ph) + r
-        k = ph / s
-        x = x + k * innov
-        ikh = np.eye(self.n) - np.outer(k, h_row)
-        p = ikh @ p @ ikh.T + r * np.outer(k, k)  # Joseph form: stays symmetric, PD
-        return x, p
+        xu, pu = self.update_fn(x, p, h_row, innov, r)
+        return np.asarray(xu).ravel(), np.asarray(pu).reshape(self.n, self.n, order="F")
 
     def _encoder(
         self, x: FloatArray, p: FloatArray, theta_meas: float
@@ -238,7 +277,8 @@ class LatencyEKF:
         g, gp, rho = (float(v[0]) for v in self.f_cam(x[1]))
         meas = math.atan2(bx, by)
         innov = math.remainder(meas - g, 2 * math.pi)
-        r = (self.settings.camera_noise / rho) ** 2
+        ratio = self.settings.camera_noise / rho
+        r = ratio * ratio  # not ** 2: pow() need not round like a product
         h_row = np.zeros(self.n)
         h_row[1] = gp
         x, p = self._update_scalar(x, p, h_row, innov, r)

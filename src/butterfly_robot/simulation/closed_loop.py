@@ -341,16 +341,41 @@ class _Recorder:
         self.energy.append(e)
 
 
+def _check_exported(exported: Any, opts: LoopOptions) -> None:
+    """The exported controller must be built for this loop's rate and sensors."""
+    if opts.camera_rate is None or not opts.encoder_counts:
+        raise ValueError(
+            "software in the loop needs the camera and the encoder (`camera_rate`, "
+            "`encoder_counts`): the exported controller reads both"
+        )
+    if exported.control_rate != opts.control_rate:
+        raise ValueError(
+            f"the exported controller runs at {exported.control_rate:g} Hz, the loop at "
+            f"`control_rate` = {opts.control_rate:g} Hz; export at the loop's rate"
+        )
+    if exported.encoder_counts != opts.encoder_counts:
+        raise ValueError(
+            f"the exported controller reads {exported.encoder_counts} counts per turn, the "
+            f"loop's encoder has `encoder_counts` = {opts.encoder_counts}"
+        )
+
+
 def simulate_closed_loop(
     robot: Robot,
     controller: TransverseController,
     x0: ArrayLike,
     options: LoopOptions | None = None,
+    exported: Any | None = None,
 ) -> SimulationResult:
     """Run the sampled closed loop from the public plant state ``x0``.
 
     ``robot`` is the controller's (nominal) model; the plant is
-    ``options.mismatch.apply(robot)``. Returns a :class:`SimulationResult` whose
+    ``options.mismatch.apply(robot)``. With ``exported`` (a
+    :class:`butterfly_robot.deploy.ExportedController`), software in the loop: the
+    exported C library estimates and computes the torque in place of the package's
+    observer and ``controller`` (which then only gives the transverse errors of the
+    record); it receives the encoder counts and the late camera frames with their
+    capture times, as on the robot. Returns a :class:`SimulationResult` whose
     status is ``completed``, ``contact_lost``, ``slipped`` or ``failed``; its metadata
     records whether the ball rolled one way throughout (``rolled_one_way``) and the
     largest transverse error over the last second.
@@ -376,6 +401,8 @@ def simulate_closed_loop(
         [pd.sym.xi, pd.sym.u],
         [pd.sym.normal_force, pd.sym.friction_force, pd.sym.energy, pd.sym.geo.g, pd.sym.world_pos],
     )
+    if exported is not None:
+        _check_exported(exported, opts)
     compiled = use_compiled(opts.compiled)
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     if compiled:
@@ -397,7 +424,9 @@ def simulate_closed_loop(
     observe = opts.camera_rate is not None
     latency_steps = round(opts.camera_latency * opts.control_rate)
     ekf = None
-    if observe:
+    if exported is not None:
+        exported.init(x0)
+    elif observe:
         xi_hat0 = nominal.to_internal(x0)
         p0 = np.diag([1e-8, 1e-6, 1e-4, 1e-2])
         ekf = LatencyEKF(
@@ -428,6 +457,7 @@ def simulate_closed_loop(
     last_report = start
     xi_ctrl = nominal.to_internal(x0)
     d_hat = 0.0
+    status_seen = 0
     for k in range(n_steps + 1):
         t = k * h
         # Sensors at tick k.
@@ -457,32 +487,44 @@ def simulate_closed_loop(
                 rolled_one_way = False
         if k == n_steps:
             break
+        # Camera capture at tick k; the frame arrives latency_steps later.
+        if observe and t >= next_frame - 1e-12:
+            noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
+            pending.append((k + latency_steps, noisy, theta_enc))
+            next_frame += 1.0 / float(opts.camera_rate or 1.0)
         # Estimate.
-        if ekf is not None:
-            if k > 0:
-                ekf.step(u, theta_enc)
-            if t >= next_frame - 1e-12:
-                noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
-                pending.append((k + latency_steps, noisy, theta_enc))
-                next_frame += 1.0 / float(opts.camera_rate or 1.0)
-            while pending and pending[0][0] <= k:
-                arrival, ball, th_c = pending.pop(0)
-                ekf.camera(k - (arrival - latency_steps), ball, th_c)
-            xi_ctrl = ekf.xi
-            d_hat = ekf.disturbance
+        if exported is not None:
+            frame = None
+            # One frame per call (the C API's); with a fixed latency and camera_rate <=
+            # control_rate frames never arrive two at a tick.
+            if pending and pending[0][0] <= k:
+                arrival, ball, _ = pending.pop(0)
+                frame = ((arrival - latency_steps) * h, float(ball[0]), float(ball[1]))
+            counts = math.floor(xi[0] / enc_q + 0.5)
+            u = exported.step_torque(t, float(counts), frame)
+            status_seen |= exported.last_status
         else:
-            xi_ctrl = xi.copy()
-            if enc_q:
-                xi_ctrl[0] = theta_enc
-            if plant is not robot:
-                # The controller's geometry differs: it sees the true varphi, mapped to its phi.
-                xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-        # Offset-free: the plant receives u + d, so command u - d_hat.
-        u = float(torque(t, xi_ctrl)) - d_hat
-        if not math.isfinite(u):
-            u = 0.0
-        if opts.torque_limit is not None:
-            u = min(max(u, -opts.torque_limit), opts.torque_limit)
+            if ekf is not None:
+                if k > 0:
+                    ekf.step(u, theta_enc)
+                while pending and pending[0][0] <= k:
+                    arrival, ball, th_c = pending.pop(0)
+                    ekf.camera(k - (arrival - latency_steps), ball, th_c)
+                xi_ctrl = ekf.xi
+                d_hat = ekf.disturbance
+            else:
+                xi_ctrl = xi.copy()
+                if enc_q:
+                    xi_ctrl[0] = theta_enc
+                if plant is not robot:
+                    # The controller's geometry differs: it sees the true varphi, mapped to its phi.
+                    xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
+            # Offset-free: the plant receives u + d, so command u - d_hat.
+            u = float(torque(t, xi_ctrl)) - d_hat
+            if not math.isfinite(u):
+                u = 0.0
+            if opts.torque_limit is not None:
+                u = min(max(u, -opts.torque_limit), opts.torque_limit)
         xi = np.asarray(plant_step(xi, u)).ravel()
         if k % INTERRUPT_EVERY == 0:
             check_interrupt()
@@ -514,6 +556,13 @@ def simulate_closed_loop(
         "transverse_error_last_second_max": np.max(np.abs(x_perp[last_second]), axis=0).tolist(),
         "control_ticks": k,
     }
+    if exported is not None:
+        from butterfly_robot.deploy import describe_status
+
+        meta["exported_controller"] = {
+            "folder": str(exported.folder),
+            "status_seen": describe_status(status_seen),
+        }
     return SimulationResult(
         status=status,
         message=message,
