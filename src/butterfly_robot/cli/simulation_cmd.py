@@ -56,7 +56,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
-    sampled = args.realistic or bool(overrides) or bool(cfg.loop)
+    sampled = args.realistic or bool(overrides) or bool(cfg.loop) or args.exported is not None
     if sampled and args.controller != "stabilizing":
         raise ValueError(
             "the realistic loop (--realistic and its flags) needs --controller stabilizing"
@@ -107,7 +107,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if opts is not None:
         from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
-        result = simulate_closed_loop(robot, controller, x0, opts)
+        exported = None
+        if args.exported is not None:
+            from butterfly_robot.deploy import ExportedController
+
+            # Software in the loop: the exported C library estimates and commands.
+            exported = ExportedController(args.exported)
+        result = simulate_closed_loop(robot, controller, x0, opts, exported=exported)
     else:
         sim_opts = SimulationOptions(
             duration=args.duration,
@@ -237,6 +243,14 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="relative error of the launch speed",
     )
     g = p.add_argument_group("realistic loop (with --controller stabilizing)")
+    g.add_argument(
+        "--exported",
+        metavar="DIR",
+        default=None,
+        help="software in the loop: the controller exported to DIR (export-controller), "
+        "built with the system C compiler, runs in place of the package's observer and "
+        "controller",
+    )
     g.add_argument(
         "--realistic",
         action="store_true",

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from butterfly_robot.compiled import compiler, load_library
+from butterfly_robot.compiled import build_library, compiler, load_library
 from butterfly_robot.errors import CompilerError
 
 __all__ = [
@@ -105,11 +105,13 @@ def build_shared(folder: str | Path, out: str | Path | None = None) -> Path:
     return target
 
 
-def build_program(folder: str | Path, out: str | Path, *, sanitize: bool = False) -> Path:
+def build_program(
+    folder: str | Path, out: str | Path, *, sanitize: bool = False, optimize: str = "-O2"
+) -> Path:
     """Compile the line-protocol program ``main.c`` (with ``-fsanitize=address,undefined``
     if ``sanitize``)."""
     src = Path(folder)
-    flags = [*STRICT, *(SANITIZE if sanitize else ("-O2",))]
+    flags = [*STRICT, *(SANITIZE if sanitize else (optimize,))]
     _run(
         [
             _cc(),
@@ -170,8 +172,8 @@ class ExportedController:
     folder : path
         What ``export-controller`` wrote.
     library : path, optional
-        A library built from it; default: build ``folder/libbfr_controller.so`` if it is
-        missing or older than the sources.
+        A library built from it (e.g. by its ``Makefile``); default: build it with the
+        system C compiler into the package's cache (once per source).
     """
 
     def __init__(self, folder: str | Path, library: str | Path | None = None) -> None:
@@ -186,10 +188,14 @@ class ExportedController:
                 f"(export.json: {exc}); write one with export-controller"
             ) from exc
         if library is None:
-            lib_path = self.folder / "libbfr_controller.so"
-            newest = max((self.folder / f).stat().st_mtime for f in _SOURCES)
-            if not lib_path.exists() or lib_path.stat().st_mtime < newest:
-                build_shared(self.folder, lib_path)
+            # Built into the package's cache (keyed by the sources' hash), not into the
+            # folder: the folder holds only what export-controller wrote.
+            sources = {
+                f.name: f.read_bytes()
+                for f in sorted(self.folder.iterdir())
+                if f.suffix in (".c", ".h") and f.name != "main.c"
+            }
+            lib_path = build_library("bfr_controller", sources)
         else:
             lib_path = Path(library)
         self._lib = load_library(lib_path)
@@ -244,14 +250,15 @@ class ExportedController:
     @property
     def last(self) -> StepOutput:
         o = self._out
+        st, tr = o.state, o.transverse
         return StepOutput(
             float(o.torque_Nm),
-            tuple(o.state),
-            float(o.disturbance_Nm),  # type: ignore[arg-type]
-            tuple(o.transverse),
+            (float(st[0]), float(st[1]), float(st[2]), float(st[3])),
+            float(o.disturbance_Nm),
+            (float(tr[0]), float(tr[1]), float(tr[2])),
             float(o.phase_rad),
             int(o.status),
-        )  # type: ignore[arg-type]
+        )
 
     def step(
         self, t: float, counts: float, camera: tuple[float, float, float] | None = None

@@ -1,0 +1,276 @@
+"""The exported C controller: strict build, software in the loop, safe states, line protocol.
+
+The export is of examples/recommended_defaults.toml (a motion the realistic loop
+holds). Equality with the package's own loop is exact: both evaluate the same
+generated expressions in the same order (``control/observer.py``, ``ekf_functions``).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from butterfly_robot.compiled import compiler
+from butterfly_robot.config import load_config
+from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.deploy import (
+    EXPORT_FILES,
+    ExportedController,
+    build_program,
+    export_controller,
+)
+from butterfly_robot.simulation import on_constraint
+from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "examples" / "recommended_defaults.toml"
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    cfg = load_config(CONFIG)
+    folder = tmp_path_factory.mktemp("export") / "ctrl"
+    export_controller(cfg, folder)
+    stab = stabilizer_from_config(cfg, control_rate=1000.0)
+    x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    return cfg, folder, stab, x0
+
+
+class Recording:
+    """An ExportedController that keeps what it was fed and what it answered."""
+
+    def __init__(self, inner: ExportedController) -> None:
+        self.inner = inner
+        self.folder = inner.folder
+        self.control_rate = inner.control_rate
+        self.encoder_counts = inner.encoder_counts
+        self.inputs: list[tuple[float, float, tuple[float, float, float] | None]] = []
+        self.torques: list[float] = []
+
+    def init(self, x0=None) -> int:
+        return self.inner.init(x0)
+
+    def step_torque(self, t, counts, camera=None) -> float:
+        u = self.inner.step_torque(t, counts, camera)
+        self.inputs.append((t, counts, camera))
+        self.torques.append(u)
+        return u
+
+    @property
+    def last_status(self) -> int:
+        return self.inner.last_status
+
+
+def _sil(setup, duration, recording=False, **kw):
+    cfg, folder, stab, x0 = setup
+    opts = loop_options(cfg.loop, realistic=True, duration=duration, sample_dt=1e-3, mu=0.6, **kw)
+    ex = ExportedController(folder)
+    ctl = Recording(ex) if recording else ex
+    c = simulate_closed_loop(stab.robot, stab.controller, x0, opts, exported=ctl)
+    py = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
+    return py, c, ctl
+
+
+def test_export_writes_every_file_and_compiles_strictly(setup):
+    _, folder, _, _ = setup
+    names = {p.name for p in folder.iterdir() if not p.name.startswith(".")}
+    assert names == set(EXPORT_FILES)
+    # -std=c99 -Wall -Wextra -Werror -pedantic: a warning anywhere fails the build.
+    cc = compiler()
+    for src in ("bfr_controller.c", "main.c"):
+        proc = subprocess.run(
+            [
+                cc,
+                "-std=c99",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-pedantic",
+                "-fsyntax-only",
+                "-I",
+                str(folder),
+                str(folder / src),
+            ],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 0, proc.stderr
+    # Only libm: no allocation in the hand-written code.
+    text = (folder / "bfr_controller.c").read_text() + (folder / "bfr_numerics.c").read_text()
+    for call in ("malloc(", "calloc(", "realloc(", "free("):
+        assert call not in text
+
+
+def test_sil_torques_equal_the_python_loop(setup):
+    py, c, _ = _sil(setup, 2.0)
+    assert c.status == py.status == "completed"
+    assert np.array_equal(c.u, py.u)  # the same arithmetic: equal, not close
+    assert np.max(np.abs(c.u)) > 1e-3  # and not trivially (zero torque)
+
+
+@pytest.mark.slow
+def test_sil_twenty_seconds_equal_and_sanitized_main_agrees(setup, tmp_path):
+    py, c, rec = _sil(setup, 20.0, recording=True)
+    assert np.max(np.abs(c.u - py.u)) <= 1e-12
+    # The line-protocol program, built with AddressSanitizer and UBSan, fed the same
+    # measurements, answers the same torques without a report.
+    exe = build_program(setup[1], tmp_path / "bfr_main_asan", sanitize=True)
+    lines = []
+    for t, counts, cam in rec.inputs:
+        extra = "" if cam is None else " " + " ".join(repr(v) for v in cam)
+        lines.append(f"{t!r} {counts!r}{extra}")
+    proc = subprocess.run(
+        [str(exe)],
+        input="\n".join(lines) + "\n",
+        capture_output=True,
+        text=True,
+        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"},
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "runtime error" not in proc.stderr and "ERROR: AddressSanitizer" not in proc.stderr
+    torques = [float(line.split()[1]) for line in proc.stdout.splitlines()]
+    assert torques == rec.torques
+
+
+@pytest.mark.slow
+def test_sil_ten_minutes_is_held(setup):
+    from butterfly_robot.simulation.verdict import judge
+
+    cfg, folder, stab, x0 = setup
+    opts = loop_options(cfg.loop, realistic=True, duration=600.0, mu=0.6)
+    res = simulate_closed_loop(
+        stab.robot, stab.controller, x0, opts, exported=ExportedController(folder)
+    )
+    verdict = judge(
+        res,
+        stab.reduced,
+        (cfg.launch.varphi, cfg.launch.varphi_dot),
+        cfg.hold,
+        torque_limit=opts.torque_limit,
+    )
+    assert verdict.held, verdict
+
+
+def test_line_protocol_main_matches_the_library(setup, tmp_path):
+    _, _, rec = _sil(setup, 0.3, recording=True)
+    # -O0 builds fastest; without FMA contraction the numbers do not depend on it.
+    exe = build_program(setup[1], tmp_path / "bfr_main", optimize="-O0")
+    lines = ["# comment", ""]
+    for t, counts, cam in rec.inputs:
+        extra = "" if cam is None else " " + " ".join(repr(v) for v in cam)
+        lines.append(f"{t!r} {counts!r}{extra}")
+    lines.insert(5, "0.1 not-a-number")
+    proc = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True)
+    # The malformed line is reported with its number and counted; the rest run on.
+    assert proc.returncode == 3
+    assert "line 6:" in proc.stderr and "1 malformed line(s)" in proc.stderr
+    torques = [float(line.split()[1]) for line in proc.stdout.splitlines()]
+    assert torques == rec.torques
+
+
+@pytest.fixture
+def ctl(setup):
+    c = ExportedController(setup[1])
+    assert c.init() == 0
+    return c
+
+
+def test_camera_silent_gives_the_safe_torque(ctl):
+    h = 1.0 / ctl.control_rate
+    outs = [ctl.step(k * h, 0.0) for k in range(80)]
+    timeout = ctl.description["settings"]["camera_timeout"]
+    lost = [o for k, o in enumerate(outs) if "camera_lost" in o.faults]
+    assert lost and all(o.torque == 0.0 for o in lost)
+    first = next(k for k, o in enumerate(outs) if o.faults)
+    assert first * h == pytest.approx(timeout, abs=1.5 * h)
+    # Latched: a frame later does not bring the torque back before bfr_init.
+    out = ctl.step(80 * h, 0.0, (80 * h, 0.0, 0.09))
+    assert out.torque == 0.0 and "camera_lost" in out.faults
+
+
+def test_nan_encoder_is_a_latched_input_fault(ctl):
+    ctl.step(0.0, 0.0)
+    out = ctl.step(1e-3, math.nan)
+    assert out.faults == ["bad_input"] and out.torque == 0.0
+    out = ctl.step(2e-3, 3.0)  # good again, still faulted until bfr_init
+    assert out.faults == ["bad_input"] and out.torque == 0.0
+    assert ctl.init() == 0
+    assert ctl.step(0.0, 0.0).faults == []
+
+
+def test_reversed_ball_gives_the_safe_torque(ctl, setup):
+    x0 = setup[3].copy()
+    x0[3] = -x0[3]  # the ball rolls the other way
+    x0[2] = -x0[2]
+    assert ctl.init(x0) == 0
+    out = ctl.step(0.0, 0.0)
+    assert "rolled_back" in out.faults and out.torque == 0.0
+
+
+def test_huge_and_non_finite_values(ctl):
+    h = 1e-3
+    ctl.step(0.0, 0.0)
+    # A camera sample far outside the frame is ignored, with a warning, not a fault.
+    out = ctl.step(h, 0.0, (0.0, 1e6, 0.08))
+    assert out.status & 512 and not out.faults
+    out = ctl.step(2 * h, 0.0, (h, math.inf, 0.08))
+    assert out.status & 512 and not out.faults
+    assert math.isfinite(out.torque) and abs(out.torque) <= ctl.torque_limit
+    # Encoder counts beyond 2^53 and time that does not advance are input faults.
+    out = ctl.step(3 * h, 1e300)
+    assert "bad_input" in out.faults and out.torque == 0.0
+    ctl.init()
+    ctl.step(0.0, 0.0)
+    assert "bad_input" in ctl.step(0.0, 0.0).faults
+
+
+def test_torque_is_clamped_far_from_the_orbit(ctl, setup):
+    x0 = setup[3].copy()
+    x0[0] += 0.3  # 0.3 rad off the VHC: the feedback asks for more than the motor has
+    ctl.init(x0)
+    out = ctl.step(0.0, round(x0[0] / (2 * math.pi / ctl.encoder_counts)))
+    assert out.status & 256 and abs(out.torque) == ctl.torque_limit
+
+
+def test_two_contexts_are_independent(setup):
+    a, b = ExportedController(setup[1]), ExportedController(setup[1])
+    alone = ExportedController(setup[1])
+    for c in (a, b, alone):
+        c.init()
+    for k in range(50):
+        ua = a.step_torque(k * 1e-3, float(k))
+        b.step_torque(k * 1e-3, float(-3 * k))  # another robot, other readings
+        assert ua == alone.step_torque(k * 1e-3, float(k))
+
+
+def test_export_refuses_a_loop_without_camera(tmp_path):
+    from butterfly_robot.config import RobotConfig
+
+    cfg = RobotConfig(loop={"camera_rate_hz": 0})
+    with pytest.raises(ValueError, match="camera"):
+        export_controller(cfg, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_export_and_sil(tmp_path):
+    from butterfly_robot.cli.main import main
+
+    out = tmp_path / "c"
+    assert main(["export-controller", "--config", str(CONFIG), "--out", str(out), "--json"]) == 0
+    # Refuses to write over it without --force, and the folder stays whole.
+    assert main(["export-controller", "--config", str(CONFIG), "--out", str(out)]) != 0
+    assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == set(EXPORT_FILES)
+    if shutil.which("make"):
+        proc = subprocess.run(
+            ["make", "-s", "-C", str(tmp_path / "c"), "bfr_main", "CFLAGS=-O0"],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 0, proc.stderr
