@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -50,8 +51,33 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config
+    from butterfly_robot.deploy.replay import replay
+    from butterfly_robot.io import prepare_output_dir, write_folder
+    from butterfly_robot.logs import read_log
+    from butterfly_robot.simulation.closed_loop import loop_options
+
+    cfg = load_config(args.config)
+    if args.out:
+        prepare_output_dir(Path(args.out), force=args.force)
+    opts = loop_options(cfg.loop, realistic=True)
+    counts = opts.encoder_counts or 2**24
+    run = read_log(args.log, encoder_rad_per_count=2 * math.pi / counts)
+    use_c = False if args.no_c else None
+    result = replay(
+        run, cfg, exported=args.exported, use_c=use_c, camera_latency=args.camera_latency
+    )
+    if args.out:
+        write_folder(Path(args.out), result.save, force=args.force)
+    print_summary(result.summary(), args.json)
+    if args.out and not args.json:
+        print(f"wrote {args.out}/replay.csv, replay.json, replay.png")
+    return 0
+
+
 def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Add ``export-controller``."""
+    """Add ``export-controller`` and ``replay``."""
     p = sub.add_parser(
         "export-controller",
         help="write the designed controller and observer as a C99 library",
@@ -102,3 +128,39 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="fault when the estimated |y| exceeds it (default 0.5)",
     )
     p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser(
+        "replay",
+        help="run a recorded run through the observer and controller (package and C)",
+        description="Feed a recorded run (CSV or key=value log, docs/logs.md) tick by tick to "
+        "the package's observer and controller and to the exported C library, and compare "
+        "their torques with the logged one.",
+    )
+    common(p)
+    p.add_argument("--log", required=True, metavar="FILE", help="the recorded run")
+    p.add_argument(
+        "--exported",
+        metavar="DIR",
+        default=None,
+        help="an exported controller folder (default: export --config's motion)",
+    )
+    p.add_argument("--no-c", action="store_true", help="only the package's controller")
+    p.add_argument(
+        "--camera-latency",
+        type=float,
+        default=None,
+        metavar="S",
+        help="latency of frames without a capture time (default [loop] or 0.008)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="write replay.csv, replay.json and replay.png there (new folder)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace DIR if this package wrote it (never other files)",
+    )
+    p.set_defaults(func=_cmd_replay)

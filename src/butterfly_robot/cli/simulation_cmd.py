@@ -85,6 +85,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             progress=progress,
             compiled=args.compiled,
             check_contact=not args.no_contact_check,
+            # With --out, what the controller received and sent goes to
+            # run_measurements.csv, the log `replay` reads.
+            record_measurements=bool(args.out),
             **overrides,
         )
     controller: Any
@@ -148,7 +151,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         write_folder(Path(args.out), write, force=args.force)
     print_summary(summary, args.json)
     if args.out and not args.json:
-        print(f"wrote {args.out}/run.csv, run.npz, run.json")
+        extra = ", run_measurements.csv" if result.measurements is not None else ""
+        print(f"wrote {args.out}/run.csv, run.npz, run.json{extra}")
     # Exit 0 only when the orbit was held: a run that "completed" off the orbit is no success.
     return 0 if verdict.held else 1
 

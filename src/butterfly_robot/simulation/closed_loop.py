@@ -156,6 +156,10 @@ class LoopOptions:
         ``progress(t, duration)`` about every 0.5 s of wall time.
     check_contact : bool
         End the run when ``F_n <= 0`` (default True).
+    record_measurements : bool
+        Keep what the controller received and sent at every tick (encoder, camera
+        frames with their capture times, torque) as the result's ``measurements``, a
+        :class:`butterfly_robot.logs.RecordedRun` that ``replay`` reads back.
     compiled : bool or None
         Evaluate the plant, the sensors, the controller and the observer as compiled C;
         ``None`` (default): if a C compiler is found. The numbers are the same. A
@@ -180,6 +184,7 @@ class LoopOptions:
     progress: Callable[[float, float], None] | None = None
     compiled: bool | None = None
     check_contact: bool = True
+    record_measurements: bool = False
 
     @classmethod
     def realistic(cls, **overrides: Any) -> LoopOptions:
@@ -248,6 +253,10 @@ class LoopOptions:
         if not isinstance(self.mismatch, Mismatch):
             raise ValueError(f"`mismatch` must be a Mismatch, got {self.mismatch!r}")
         run_switches(self)
+        if not isinstance(self.record_measurements, bool):
+            raise ValueError(
+                f"`record_measurements` must be True or False, got {self.record_measurements!r}"
+            )
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
@@ -339,6 +348,49 @@ class _Recorder:
         self.fn.append(fn)
         self.fs.append(fs)
         self.energy.append(e)
+
+
+class _MeasurementLog:
+    """What the controller received and sent, one row per tick (preallocated)."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.full(n, math.nan)
+        self.theta = np.full(n, math.nan)
+        self.counts = np.full(n, math.nan)
+        self.u = np.full(n, math.nan)
+        self.cam = np.full((n, 3), math.nan)
+
+    def add(
+        self,
+        k: int,
+        t: float,
+        theta_enc: float,
+        enc_q: float,
+        u: float,
+        arrived: list[tuple[float, float, float]],
+    ) -> None:
+        self.t[k], self.theta[k], self.u[k] = t, theta_enc, u
+        if enc_q:
+            self.counts[k] = round(theta_enc / enc_q)
+        if arrived:
+            # The last frame of the tick (with a fixed latency there is never more).
+            self.cam[k] = arrived[-1]
+
+    def run(self, enc_q: float) -> Any:
+        from butterfly_robot.logs import RecordedRun
+
+        # Rows of ticks that computed a torque (a run that ends early leaves the rest).
+        sel = np.flatnonzero(~np.isnan(self.t))
+        return RecordedRun(
+            t=self.t[sel],
+            theta=self.theta[sel],
+            torque=self.u[sel],
+            camera_x=self.cam[sel, 1],
+            camera_y=self.cam[sel, 2],
+            camera_t_capture=self.cam[sel, 0],
+            encoder_counts=self.counts[sel] if enc_q else None,
+            source="simulate_closed_loop",
+        )
 
 
 def _check_exported(exported: Any, opts: LoopOptions) -> None:
@@ -458,6 +510,7 @@ def simulate_closed_loop(
     xi_ctrl = nominal.to_internal(x0)
     d_hat = 0.0
     status_seen = 0
+    log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
     for k in range(n_steps + 1):
         t = k * h
         # Sensors at tick k.
@@ -495,21 +548,25 @@ def simulate_closed_loop(
         # Estimate.
         if exported is not None:
             frame = None
+            arrived = []
             # One frame per call (the C API's); with a fixed latency and camera_rate <=
             # control_rate frames never arrive two at a tick.
             if pending and pending[0][0] <= k:
                 arrival, ball, _ = pending.pop(0)
                 frame = ((arrival - latency_steps) * h, float(ball[0]), float(ball[1]))
+                arrived.append(frame)
             counts = math.floor(xi[0] / enc_q + 0.5)
             u = exported.step_torque(t, float(counts), frame)
             status_seen |= exported.last_status
         else:
+            arrived = []
             if ekf is not None:
                 if k > 0:
                     ekf.step(u, theta_enc)
                 while pending and pending[0][0] <= k:
                     arrival, ball, th_c = pending.pop(0)
                     ekf.camera(k - (arrival - latency_steps), ball, th_c)
+                    arrived.append(((arrival - latency_steps) * h, float(ball[0]), float(ball[1])))
                 xi_ctrl = ekf.xi
                 d_hat = ekf.disturbance
             else:
@@ -525,6 +582,8 @@ def simulate_closed_loop(
                 u = 0.0
             if opts.torque_limit is not None:
                 u = min(max(u, -opts.torque_limit), opts.torque_limit)
+        if log is not None:
+            log.add(k, t, theta_enc, enc_q, u, arrived)
         xi = np.asarray(plant_step(xi, u)).ravel()
         if k % INTERRUPT_EVERY == 0:
             check_interrupt()
@@ -563,7 +622,9 @@ def simulate_closed_loop(
             "folder": str(exported.folder),
             "status_seen": describe_status(status_seen),
         }
+    measurements = None if log is None else log.run(enc_q)
     return SimulationResult(
+        measurements=measurements,
         status=status,
         message=message,
         t=ts,

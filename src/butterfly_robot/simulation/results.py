@@ -80,6 +80,9 @@ class SimulationResult:
         Seconds.
     metadata : dict
         Parameters, controller, solver and tolerances, package version (JSON-ready).
+    measurements : butterfly_robot.logs.RecordedRun or None
+        What the controller received and sent at every tick (realistic loop with
+        ``record_measurements``); saved as ``<stem>_measurements.csv``.
     """
 
     status: str
@@ -96,6 +99,7 @@ class SimulationResult:
     rhs_evaluations: int = 0
     wall_time: float = 0.0
     metadata: dict[str, Any] = field(default_factory=dict)
+    measurements: Any = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -198,6 +202,8 @@ class SimulationResult:
             "npz": out / f"{stem}.npz",
             "json": out / f"{stem}.json",
         }
+        if self.measurements is not None:
+            paths["measurements"] = out / f"{stem}_measurements.csv"
         for p in paths.values():
             check_new_file(p, "run file")
         buf = io.StringIO()
@@ -212,10 +218,14 @@ class SimulationResult:
             np.savez_compressed(fh, allow_pickle=False, **series)
 
         atomic_write(paths["npz"], write_npz)
+        if self.measurements is not None:
+            from butterfly_robot.logs import write_csv_log
+
+            write_csv_log(self.measurements, paths["measurements"])
         meta = {
             "summary": self.summary(),
             "metadata": self.metadata,
-            "files": {"csv": paths["csv"].name, "npz": paths["npz"].name},
+            "files": {k: v.name for k, v in paths.items() if k != "json"},
             "columns": list(series),
         }
         atomic_write_json(paths["json"], meta)
