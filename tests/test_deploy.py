@@ -23,6 +23,7 @@ from butterfly_robot.deploy import (
     ExportedController,
     build_program,
     export_controller,
+    sources_from_config,
 )
 from butterfly_robot.simulation import on_constraint
 from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
@@ -37,8 +38,10 @@ CONFIG = ROOT / "examples" / "recommended_defaults.toml"
 def setup(tmp_path_factory):
     cfg = load_config(CONFIG)
     folder = tmp_path_factory.mktemp("export") / "ctrl"
-    export_controller(cfg, folder)
+    folder.mkdir()
     stab = stabilizer_from_config(cfg, control_rate=1000.0)
+    # One design for the export and the Python loop (export_controller: the CLI test).
+    sources_from_config(cfg, stabilizer=stab).write(folder)
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     return cfg, folder, stab, x0
 

@@ -28,11 +28,11 @@ def recorded(tmp_path_factory):
     folder = tmp_path_factory.mktemp("logs")
     csv_path = write_csv_log(res.measurements, folder / "run.csv")
     kv_path = write_kv_log(res.measurements, folder / "run.log")
-    return cfg, res, csv_path, kv_path
+    return cfg, res, csv_path, kv_path, stab
 
 
 def test_the_csv_and_the_kv_log_read_back_the_same_run(recorded):
-    _, res, csv_path, kv_path = recorded
+    _, res, csv_path, kv_path, _ = recorded
     a, b = read_log(csv_path), read_log(kv_path)
     m = res.measurements
     for run in (a, b):
@@ -45,9 +45,9 @@ def test_the_csv_and_the_kv_log_read_back_the_same_run(recorded):
 def test_replay_gives_the_logged_torques_from_both_formats(recorded):
     from butterfly_robot.deploy.replay import replay
 
-    cfg, res, csv_path, kv_path = recorded
-    ra = replay(read_log(csv_path), cfg, use_c=False)
-    rb = replay(read_log(kv_path), cfg, use_c=False)
+    cfg, res, csv_path, kv_path, stab = recorded
+    ra = replay(read_log(csv_path), cfg, use_c=False, stabilizer=stab)
+    rb = replay(read_log(kv_path), cfg, use_c=False, stabilizer=stab)
     # The log holds the capture times, the kv log does not (t minus 8 ms): same ticks.
     assert np.array_equal(ra.torque_python, rb.torque_python)
     # The run was made by the package's loop: its controller answers the same torques.
@@ -56,7 +56,7 @@ def test_replay_gives_the_logged_torques_from_both_formats(recorded):
 
 
 def test_kv_log_with_malformed_lines_reports_them(tmp_path, recorded):
-    _, _, _, kv_path = recorded
+    kv_path = recorded[3]
     lines = kv_path.read_text().splitlines()
     lines.insert(3, "[inf] t=0.5,torque=oops,theta=0,x=0,y=0.08")  # bad number
     lines.insert(7, "[inf] t=0.5,torque=0.0")  # missing keys

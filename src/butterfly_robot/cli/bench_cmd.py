@@ -19,6 +19,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         progress=lambda s: print(f"bench: {s}", file=sys.stderr, flush=True),
         reference_stabilized=not args.skip_reference_stabilized,
+        exported_steps=args.exported_steps,
     )
     if args.json:
         print_json(res)
@@ -49,6 +50,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"batch of {b['runs']} stabilized 20 s runs ({b['loop']}, {b['workers']} workers): "
         f"{b['wall_s']:.1f} s, {b['runs_per_second']:.0f} runs/s, success {b['success_rate']:.0%}"
     )
+    ex = res.get("exported_step")
+    if ex and "median_us" in ex:
+        print(
+            f"exported C controller step ({ex['steps']} steps): median {ex['median_us']:.2f} us, "
+            f"99.9th percentile {ex['p999_us']:.2f} us; code and tables "
+            f"{ex.get('text_bytes', 'n/a')} B, context {ex['context_bytes']} B"
+        )
     print("interpreted: CasADi VM + SciPy; native: compiled C; ratio: reference / native")
     agree = res["open_loop_5s_ms"]["first_period_agreement_rad"]
     print(f"package and reference agree to {agree:.2g} rad over the first period")
@@ -65,6 +73,13 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         "--skip-reference-stabilized",
         action="store_true",
         help="skip the reference's 30 s stabilized run (it takes minutes)",
+    )
+    p.add_argument(
+        "--exported-steps",
+        type=int,
+        default=1_000_000,
+        metavar="N",
+        help="time N steps of the exported C controller (default 10^6; 0 skips)",
     )
     p.add_argument("--repeats", type=int, default=3, help="repeats per measurement (median)")
     p.set_defaults(func=_cmd_bench)

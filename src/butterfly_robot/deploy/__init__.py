@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from butterfly_robot.deploy.export import (
     EXPORT_FILES,
@@ -50,13 +50,17 @@ __all__ = [
 
 
 def sources_from_config(
-    config: RobotConfig, settings: ExportSettings | None = None, config_text: str = ""
+    config: RobotConfig,
+    settings: ExportSettings | None = None,
+    config_text: str = "",
+    stabilizer: Any = None,
 ) -> ControllerSources:
     """The exported files for ``config``: the motion ``stabilize`` designs (gains for the
     torque held at ``settings.control_rate``) and the realistic loop's observer, with
     its ``[loop]`` settings (``observer_sigma_acc``, ``observer_disturbance_sigma``,
     ``camera_noise_m``, ``encoder_counts``). The torque limit defaults to
-    ``[hardware] torque_limit_Nm``."""
+    ``[hardware] torque_limit_Nm``. ``stabilizer``: the design for ``config`` at
+    ``settings.control_rate`` if already built (it is not checked)."""
     from butterfly_robot.control import EKFSettings, stabilizer_from_config
     from butterfly_robot.simulation import on_constraint
     from butterfly_robot.simulation.closed_loop import loop_options
@@ -77,7 +81,7 @@ def sources_from_config(
         opts.encoder_counts or 2**24,
         opts.disturbance_sigma,
     )
-    stab = stabilizer_from_config(config, control_rate=settings.control_rate)
+    stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
     return controller_sources(stab, observer, settings, x0, config_text)
 

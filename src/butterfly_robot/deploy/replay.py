@@ -156,6 +156,7 @@ def replay(
     exported: Any = None,
     use_c: bool | None = None,
     camera_latency: float | None = None,
+    stabilizer: Any = None,
 ) -> ReplayResult:
     """Feed ``run`` to the package's controller for ``config`` (and to the exported C).
 
@@ -172,6 +173,8 @@ def replay(
     camera_latency : float, optional
         Latency (s) for frames without a capture time; default ``[loop]``
         ``camera_latency_s`` (realistic default 8 ms).
+    stabilizer : butterfly_robot.control.Stabilizer, optional
+        The design for ``config`` at its control rate, if already built.
     """
     import tempfile
 
@@ -192,7 +195,7 @@ def replay(
     observer = EKFSettings(
         opts.sigma_acc, opts.camera_noise, opts.encoder_counts or 2**24, opts.disturbance_sigma
     )
-    stab = stabilizer_from_config(config, control_rate=settings.control_rate)
+    stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
     routes: list[Any] = [PythonController(stab, observer, settings, x0)]
     want_c = (compiler() is not None) if use_c is None else use_c
@@ -205,7 +208,7 @@ def replay(
         else:
             tmp = tempfile.TemporaryDirectory()
             folder = Path(tmp.name)
-            sources_from_config(config, settings).write(folder)
+            sources_from_config(config, settings, stabilizer=stab).write(folder)
             routes.append(ExportedController(folder))
     q = 2 * math.pi / observer.encoder_counts
     counts = run.encoder_counts if run.encoder_counts is not None else run.theta / q

@@ -80,6 +80,7 @@ def run_bench(
     progress: Callable[[str], None] | None = None,
     *,
     reference_stabilized: bool = True,
+    exported_steps: int = 1_000_000,
 ) -> dict[str, Any]:
     """Measure the package and the reference on the same work (see ``docs/performance.md``).
 
@@ -91,6 +92,9 @@ def run_bench(
         Runs per measurement; the median is reported.
     reference_stabilized : bool
         Also run the reference's 30-s stabilized simulation (once; it takes minutes).
+    exported_steps : int
+        Steps of the exported C controller to time (0: skip;
+        :func:`butterfly_robot.deploy.bench.bench_exported_step`).
     """
     from butterfly_robot import Robot, SineVHC
     from butterfly_robot.config import RobotConfig
@@ -176,7 +180,7 @@ def run_bench(
     with ProcessPoolExecutor(max_workers=workers) as ex:
         study = run_robustness(RobotConfig(), spec, executor=ex)
     batch_s = time.perf_counter() - start
-    return {
+    result: dict[str, Any] = {
         "machine": {
             "cpu_count": workers,
             "processor": platform.processor() or platform.machine(),
@@ -216,6 +220,13 @@ def run_bench(
             "success_rate": study.success_rate,
         },
     }
+    if exported_steps > 0:
+        from butterfly_robot.config import load_config
+        from butterfly_robot.deploy.bench import bench_exported_step
+
+        say(f"exported C controller: {exported_steps} steps")
+        result["exported_step"] = bench_exported_step(load_config(None), steps=exported_steps)
+    return result
 
 
 #: A new process's first 5 s run (the libraries are in the disk cache by then).
