@@ -57,13 +57,22 @@ def _build_parser() -> argparse.ArgumentParser:
     from butterfly_robot.cli import (
         bench_cmd,
         deploy_cmd,
+        identify_cmd,
         model_cmd,
         planning_cmd,
         report_cmd,
         simulation_cmd,
     )
 
-    for module in (model_cmd, planning_cmd, simulation_cmd, deploy_cmd, report_cmd, bench_cmd):
+    for module in (
+        model_cmd,
+        planning_cmd,
+        simulation_cmd,
+        deploy_cmd,
+        identify_cmd,
+        report_cmd,
+        bench_cmd,
+    ):
         module.register(sub, common)
     return parser
 

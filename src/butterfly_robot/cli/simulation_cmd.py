@@ -24,6 +24,7 @@ _LOOP_FLAGS = {
     "encoder_counts": "encoder_counts",
     "saturation": "torque_limit",
     "coulomb": "coulomb",
+    "coulomb_backward": "coulomb_backward",
     "viscous": "viscous",
     "sigma_acc": "sigma_acc",
     "disturbance_sigma": "disturbance_sigma",
@@ -267,6 +268,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     g.add_argument("--encoder-counts", type=int, metavar="N")
     g.add_argument("--saturation", type=float, metavar="NM", help="torque saturation")
     g.add_argument("--coulomb", type=float, metavar="NM", help="axle Coulomb friction")
+    g.add_argument(
+        "--coulomb-backward",
+        type=float,
+        metavar="NM",
+        help="axle Coulomb friction while theta_dot < 0 (default: --coulomb)",
+    )
     g.add_argument("--viscous", type=float, metavar="NMS", help="axle viscous friction")
     g.add_argument(
         "--mismatch",

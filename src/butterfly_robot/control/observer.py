@@ -48,19 +48,26 @@ def rk4_step_function(
     viscous: float = 0.0,
     smoothing: float = 1e-2,
     jacobian: bool = False,
+    coulomb_backward: float | None = None,
 ) -> ca.Function:
     """``xi_next = step(xi, u)``: RK4 over ``h`` (s) in ``substeps``, torque held constant.
 
-    The axle friction ``-coulomb tanh(theta_dot / smoothing) - viscous theta_dot`` (N m)
-    adds to ``u``. With ``jacobian=True`` the function also returns ``d xi_next / d xi``.
+    The axle friction ``-c tanh(theta_dot / smoothing) - viscous theta_dot`` (N m) adds
+    to ``u``, with ``c = coulomb`` while ``theta_dot > 0`` and ``c = coulomb_backward``
+    (default: ``coulomb``) otherwise. With ``jacobian=True`` the function also returns
+    ``d xi_next / d xi``.
     """
+    c_back = coulomb if coulomb_backward is None else coulomb_backward
     s = dynamics.sym
     xi, u = s.xi, s.u
     f = sx_function("f", [xi, u], [s.xi_dot()])
     dt = h / substeps
 
     def fric(x: ca.SX) -> ca.SX:
-        return -coulomb * ca.tanh(x[2] / smoothing) - viscous * x[2]
+        if c_back == coulomb:  # the symmetric model, as it always was (same expressions)
+            return -coulomb * ca.tanh(x[2] / smoothing) - viscous * x[2]
+        c = ca.if_else(x[2] > 0, coulomb, c_back)
+        return -c * ca.tanh(x[2] / smoothing) - viscous * x[2]
 
     x = xi
     for _ in range(substeps):

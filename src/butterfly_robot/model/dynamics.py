@@ -92,17 +92,19 @@ class SymbolicDynamics:
         )
 
 
-def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> SymbolicDynamics:
-    """Build the symbolic model for ``params`` on the symbolic geometry ``geo``."""
-    m = params.ball.mass
-    jb = params.ball.inertia
-    jf = params.frame_inertia
-    r = params.rolling_radius
-    grav = params.gravity
-    theta = ca.SX.sym("theta")
-    theta_dot = ca.SX.sym("theta_dot")
-    varphi_dot = ca.SX.sym("varphi_dot")
-    u = ca.SX.sym("u")
+def eom_terms(
+    geo: SymbolicGeometry,
+    theta: ca.SX,
+    q_dot: ca.SX,
+    m: Any,
+    jb: Any,
+    jf: Any,
+    r: float,
+    grav: float,
+) -> tuple[ca.SX, ca.SX, list[ca.SX], ca.SX, ca.SX, ca.SX, ca.SX]:
+    """``M``, ``dM/dvarphi``, the Christoffel matrices, ``C``, ``G``, the ball's world
+    position and the potential energy, for masses ``m``, ``jb``, ``jf`` given as numbers
+    or as symbols (the identification's regressor takes them as symbols)."""
     rho, rho_v, sp = geo.rho, geo.rho_varphi, geo.s_prime
     m11 = jf + jb + m * ca.dot(rho, rho)
     m12 = m * (rho[0] * rho_v[1] - rho[1] * rho_v[0]) - jb / r * sp
@@ -114,13 +116,31 @@ def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> Symboli
     )
     # Only d/dvarphi of M is non-zero (index 1), so
     # Gamma_kij = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) has three kinds of terms.
-    q_dot = ca.vertcat(theta_dot, varphi_dot)
-
     gammas = _christoffel(dmass)
     coriolis = _coriolis(gammas, q_dot)
     world_pos = _rot(theta) @ rho
     potential = m * grav * world_pos[1]
     gravity = ca.vertcat(ca.jacobian(potential, theta), geo.d_dvarphi(potential))
+    return mass, dmass, gammas, coriolis, gravity, world_pos, potential
+
+
+def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> SymbolicDynamics:
+    """Build the symbolic model for ``params`` on the symbolic geometry ``geo``."""
+    m = params.ball.mass
+    jb = params.ball.inertia
+    jf = params.frame_inertia
+    r = params.rolling_radius
+    grav = params.gravity
+    theta = ca.SX.sym("theta")
+    theta_dot = ca.SX.sym("theta_dot")
+    varphi_dot = ca.SX.sym("varphi_dot")
+    u = ca.SX.sym("u")
+    q_dot = ca.vertcat(theta_dot, varphi_dot)
+    mass, dmass, gammas, coriolis, gravity, world_pos, potential = eom_terms(
+        geo, theta, q_dot, m, jb, jf, r, grav
+    )
+    m11, m12, m22 = mass[0, 0], mass[0, 1], mass[1, 1]
+    sp = geo.s_prime
     kinetic = 0.5 * ca.dot(q_dot, mass @ q_dot)
     energy = kinetic + potential
     rhs = ca.vertcat(u, 0) - coriolis @ q_dot - gravity

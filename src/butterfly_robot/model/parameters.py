@@ -143,12 +143,20 @@ class RobotParameters:
         ball_mass: float = 0.0,
         frame_inertia: float = 0.0,
         ball_radius: float = 0.0,
+        ball_inertia: float = 0.0,
     ) -> RobotParameters:
-        """Copy with relative perturbations (``0.05`` means +5 %), e.g. for model mismatch."""
+        """Copy with relative perturbations (``0.05`` means +5 %), e.g. for model mismatch.
+
+        The ball inertia scales with ``m R_b^2`` (the same ball, heavier or larger), then
+        by ``1 + ball_inertia`` (another mass distribution).
+        """
         ball = replace(
             self.ball,
             mass=self.ball.mass * (1 + ball_mass),
             radius=self.ball.radius * (1 + ball_radius),
-            inertia=self.ball.inertia * (1 + ball_mass) * (1 + ball_radius) ** 2,
+            inertia=self.ball.inertia
+            * (1 + ball_mass)
+            * (1 + ball_radius) ** 2
+            * (1 + ball_inertia),
         )
         return replace(self, ball=ball, frame_inertia=self.frame_inertia * (1 + frame_inertia))

@@ -85,9 +85,10 @@ class Mismatch:
     ball_mass: float = 0.0
     frame_inertia: float = 0.0
     ball_radius: float = 0.0
+    ball_inertia: float = 0.0
 
     def __post_init__(self) -> None:
-        for key in ("ball_mass", "frame_inertia", "ball_radius"):
+        for key in ("ball_mass", "frame_inertia", "ball_radius", "ball_inertia"):
             v = real(
                 key,
                 getattr(self, key),
@@ -101,7 +102,7 @@ class Mismatch:
             object.__setattr__(self, key, v)
 
     def apply(self, robot: Robot) -> Robot:
-        if self.ball_mass == self.frame_inertia == self.ball_radius == 0.0:
+        if self.ball_mass == self.frame_inertia == self.ball_radius == self.ball_inertia == 0.0:
             return robot
         try:
             return Robot(
@@ -109,13 +110,15 @@ class Mismatch:
                     ball_mass=self.ball_mass,
                     frame_inertia=self.frame_inertia,
                     ball_radius=self.ball_radius,
+                    ball_inertia=self.ball_inertia,
                 )
             )
         except ValueError as exc:
             raise ValueError(
                 f"the mismatch (loop.mismatch_ball_mass = {self.ball_mass:g}, "
                 f"loop.mismatch_frame_inertia = {self.frame_inertia:g}, "
-                f"loop.mismatch_ball_radius = {self.ball_radius:g}) gives a plant the ball "
+                f"loop.mismatch_ball_radius = {self.ball_radius:g}, "
+                f"loop.mismatch_ball_inertia = {self.ball_inertia:g}) gives a plant the ball "
                 f"cannot roll on: {exc}; use a smaller mismatch"
             ) from exc
 
@@ -139,6 +142,8 @@ class LoopOptions:
         Saturation (N m).
     coulomb, viscous : float
         Axle friction of the plant (N m, N m s).
+    coulomb_backward : float or None
+        Coulomb friction while ``theta_dot < 0`` (N m); ``None``: ``coulomb`` (symmetric).
     mismatch : Mismatch
     mu : float or None
         Friction coefficient for the slip check.
@@ -175,6 +180,7 @@ class LoopOptions:
     torque_limit: float | None = None
     coulomb: float = 0.0
     viscous: float = 0.0
+    coulomb_backward: float | None = None
     mismatch: Mismatch = field(default_factory=Mismatch)
     mu: float | None = None
     sigma_acc: float = SIGMA_ACC
@@ -217,6 +223,8 @@ class LoopOptions:
             object.__setattr__(self, key, num(key, lo=0.0, lo_open=True))
         for key in ("camera_latency", "camera_noise", "coulomb", "viscous"):
             object.__setattr__(self, key, num(key, lo=0.0))
+        if self.coulomb_backward is not None:
+            object.__setattr__(self, "coulomb_backward", num("coulomb_backward", lo=0.0))
         if self.duration / self.sample_dt > MAX_SAMPLES:
             raise ValueError(
                 f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
@@ -273,6 +281,7 @@ _SPELLINGS = {
     "encoder_counts": ("encoder_counts", "--encoder-counts"),
     "torque_limit": ("torque_limit_Nm", "--saturation"),
     "coulomb": ("coulomb_friction_Nm", "--coulomb"),
+    "coulomb_backward": ("coulomb_friction_backward_Nm", "--coulomb-backward"),
     "viscous": ("viscous_friction_Nms", "--viscous"),
     "sigma_acc": ("observer_sigma_acc", "--sigma-acc"),
     "disturbance_sigma": ("observer_disturbance_sigma", "--disturbance-sigma"),
@@ -288,6 +297,7 @@ LOOP_KEYS = {
     "encoder_counts": "encoder_counts",
     "torque_limit_Nm": "torque_limit",
     "coulomb_friction_Nm": "coulomb",
+    "coulomb_friction_backward_Nm": "coulomb_backward",
     "viscous_friction_Nms": "viscous",
     "observer_sigma_acc": "sigma_acc",
     "observer_disturbance_sigma": "disturbance_sigma",
@@ -297,6 +307,7 @@ _MISMATCH_KEYS = {
     "mismatch_ball_mass": "ball_mass",
     "mismatch_frame_inertia": "frame_inertia",
     "mismatch_ball_radius": "ball_radius",
+    "mismatch_ball_inertia": "ball_inertia",
 }
 
 
@@ -445,6 +456,7 @@ def simulate_closed_loop(
         PLANT_SUBSTEPS,
         coulomb=opts.coulomb,
         viscous=opts.viscous,
+        coulomb_backward=opts.coulomb_backward,
         smoothing=FRICTION_SMOOTHING,
     )
     pd = plant.dynamics

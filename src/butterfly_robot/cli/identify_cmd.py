@@ -1,0 +1,153 @@
+"""``identify``: calibrate the model from recorded runs."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from butterfly_robot.cli._output import print_json
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from butterfly_robot.config import load_config, save_config
+    from butterfly_robot.identification import PARAMETERS, IdentifySettings, identify
+    from butterfly_robot.io import check_new_file, prepare_output_dir, write_folder
+    from butterfly_robot.logs import read_log
+    from butterfly_robot.simulation.closed_loop import loop_options
+
+    cfg = load_config(args.config)
+    if args.export:
+        check_new_file(args.export, "--export")
+    if args.out:
+        prepare_output_dir(Path(args.out), force=args.force)
+    free = None
+    if args.free:
+        free = [n.strip() for n in args.free.split(",") if n.strip()]
+        unknown = [n for n in free if n not in PARAMETERS]
+        if unknown:
+            raise ValueError(f"--free: unknown {unknown}; choose from {', '.join(PARAMETERS)}")
+    rows = [r.strip() for r in args.rows.split(",") if r.strip()]
+    opts = loop_options(cfg.loop, realistic=True)
+    q = 2 * math.pi / (opts.encoder_counts or 2**24)
+    runs = [read_log(p, encoder_rad_per_count=q) for p in args.log]
+    quiet = args.json and not args.progress
+    res = identify(
+        runs,
+        cfg,
+        free=free,
+        rows=rows,
+        settings=IdentifySettings(bootstrap=args.bootstrap),
+        progress=None if quiet else (lambda m: print(f"identify: {m}", file=sys.stderr)),
+    )
+    if args.out:
+
+        def write(folder: Path) -> None:
+            from butterfly_robot.io import atomic_write, atomic_write_json
+
+            atomic_write_json(folder / "identify.json", res.summary())
+            fig = res.figure()
+            import io
+
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=100)
+            atomic_write(folder / "identify.png", lambda fh: fh.write(buf.getvalue()))
+
+        write_folder(Path(args.out), write, force=args.force)
+    summary = res.summary()
+    if args.json:
+        print_json(summary)
+        if args.export:
+            save_config(res.config(cfg), args.export)
+        return 0
+    print(f"{'parameter':<18} {'config':>12} {'identified':>12} {'std. error':>11}  unit")
+    for name, e in res.estimates.items():
+        if not e.free:
+            continue
+        if e.value is None:
+            print(f"{name:<18} {e.config_value:>12.5g} {'n/a':>12} {'':>11}  {e.unit}  ({e.note})")
+            continue
+        se = f"{e.stderr:.2g}" if e.stderr is not None else ""
+        print(f"{name:<18} {e.config_value:>12.5g} {e.value:>12.5g} {se:>11}  {e.unit}")
+    if res.ball_inertia_ratio is not None:
+        print(f"J_b / (m r^2) = {res.ball_inertia_ratio:.4g} (what the ball row sees)")
+    before, after = res.residual_rms["before"], res.residual_rms["after"]
+    print(
+        f"residual rms, frame row: {before[0]:.3g} -> {after[0]:.3g} N m s; ball row: "
+        f"{before[1]:.3g} -> {after[1]:.3g} N m s (config -> identified)"
+    )
+    print(f"samples used: {res.used} intervals; dropped: {res.dropped}")
+    for log in res.logs:
+        if log["malformed_lines"]:
+            print(
+                f"{log['source']}: {log['malformed_lines']} malformed lines skipped "
+                f"(first: {log['malformed_line_numbers'][:5]})"
+            )
+    if args.out:
+        print(f"wrote {args.out}/identify.json, identify.png")
+    if args.export:
+        # After the table: a config the estimates cannot make is refused, with the numbers shown.
+        save_config(res.config(cfg), args.export)
+        print(f"wrote {args.export}")
+    return 0
+
+
+def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add ``identify``."""
+    p = sub.add_parser(
+        "identify",
+        help="calibrate the model (inertias, axle friction, camera latency) from recorded runs",
+        description="Fit the frame inertia, the ball's mass and inertia, the axle friction "
+        "and the camera latency to recorded runs (docs/identification.md).",
+    )
+    common(p)
+    p.add_argument(
+        "--log",
+        action="append",
+        required=True,
+        metavar="FILE",
+        help="a recorded run (CSV or key=value lines); repeat for several",
+    )
+    p.add_argument(
+        "--free",
+        default=None,
+        metavar="NAMES",
+        help="comma-separated parameters to fit (default: all): frame_inertia, "
+        "ball_mass, ball_inertia, coulomb_forward, coulomb_backward, viscous, "
+        "camera_latency; the others stay at the config",
+    )
+    p.add_argument(
+        "--rows",
+        default="frame,ball",
+        metavar="ROWS",
+        help="rows of the equations to fit: frame, ball or both (default)",
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=200,
+        metavar="N",
+        help="bootstrap resamples for the standard errors (default 200)",
+    )
+    p.add_argument(
+        "--export",
+        default=None,
+        metavar="FILE",
+        help="write the config with the identified values (a new file)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="write identify.json and identify.png there (a new folder)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace DIR if this package wrote it (never other files)",
+    )
+    p.add_argument("--progress", action="store_true", help="progress on stderr with --json")
+    p.set_defaults(func=_cmd_identify)

@@ -1,0 +1,26 @@
+"""Calibrate the model to a robot from its recorded runs (``butterfly-robot identify``).
+
+The equations of motion are linear in the frame inertia, the ball's mass and
+inertia and the axle friction (:mod:`.regressor`); :func:`identify` fits them by
+least squares on both rows, the actuated one against the logged torque and the
+unactuated ball row, and scans the camera latency (:mod:`.fit`).
+"""
+
+from butterfly_robot.identification.fit import (
+    PARAMETERS,
+    Estimate,
+    IdentificationResult,
+    IdentifySettings,
+    identify,
+)
+from butterfly_robot.identification.regressor import INERTIAL, regressor_function
+
+__all__ = [
+    "INERTIAL",
+    "PARAMETERS",
+    "Estimate",
+    "IdentificationResult",
+    "IdentifySettings",
+    "identify",
+    "regressor_function",
+]
