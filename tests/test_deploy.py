@@ -143,10 +143,17 @@ def test_sil_twenty_seconds_equal_and_sanitized_main_agrees(setup, tmp_path):
 
 
 @pytest.mark.slow
-def test_sil_ten_minutes_is_held(setup):
+def test_sil_ten_minutes_is_held(tmp_path):
+    """The README's ten-minute run of examples/robust_orbit.toml, with the exported C
+    controller in the loop (the recommended motion's seed-0 run is not held at 20 s)."""
     from butterfly_robot.simulation.verdict import judge
 
-    cfg, folder, stab, x0 = setup
+    cfg = load_config(ROOT / "examples" / "robust_orbit.toml")
+    stab = stabilizer_from_config(cfg, control_rate=1000.0)
+    x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    folder = tmp_path / "ctrl"
+    folder.mkdir()
+    sources_from_config(cfg, stabilizer=stab).write(folder)
     opts = loop_options(cfg.loop, realistic=True, duration=600.0, mu=0.6)
     res = simulate_closed_loop(
         stab.robot, stab.controller, x0, opts, exported=ExportedController(folder)

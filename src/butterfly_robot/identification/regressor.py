@@ -17,6 +17,9 @@ is linear in ``(c_+, c_-, b)`` too.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import casadi as ca
 
 from butterfly_robot.model._casadi import sx_function
@@ -29,26 +32,41 @@ __all__ = ["INERTIAL", "momentum_regressor", "regressor_function"]
 INERTIAL = ("frame_inertia", "ball_mass", "ball_inertia")
 
 
-def regressor_function(robot: Robot) -> ca.Function:
-    """``(xi, qdd) -> (Y, rest)``: the rows of the equations of motion, ``Y`` (2 x 3) their
-    Jacobian in ``p = (J_f, m, J_b)``, and ``rest`` (2,) what does not depend on ``p``
-    (zero up to rounding: tested). ``xi = (theta, phi, theta_dot, varphi_dot)``,
-    ``qdd = (theta_dd, varphi_dd)``."""
+@dataclass(frozen=True)
+class _Symbolic:
+    """The model's terms with ``p = (J_f, m, J_b)`` as symbols."""
+
+    p: ca.SX
+    xi: ca.SX
+    q_dot: ca.SX
+    theta: ca.SX
+    terms: tuple[Any, ...]  # what eom_terms returns
+    geo: object
+
+
+def _symbolic(robot: Robot) -> _Symbolic:
     jf, m, jb = ca.SX.sym("J_f"), ca.SX.sym("m"), ca.SX.sym("J_b")
     prm = robot.params
     geo = robot.dynamics.sym.geo
     theta, theta_dot, varphi_dot = ca.SX.sym("theta"), ca.SX.sym("theta_dot"), ca.SX.sym("vd")
     q_dot = ca.vertcat(theta_dot, varphi_dot)
-    mass, _, _, coriolis, gravity, _, _ = eom_terms(
-        geo, theta, q_dot, m, jb, jf, prm.rolling_radius, prm.gravity
-    )
-    qdd = ca.SX.sym("qdd", 2)
-    rows = mass @ qdd + coriolis @ q_dot + gravity
+    terms = eom_terms(geo, theta, q_dot, m, jb, jf, prm.rolling_radius, prm.gravity)
     xi = ca.vertcat(theta, geo.phi, theta_dot, varphi_dot)
-    p = ca.vertcat(jf, m, jb)
-    y = ca.jacobian(rows, p)
-    rest = ca.substitute(rows, p, ca.DM.zeros(3))
-    return sx_function("regressor", [xi, qdd], [ca.densify(y), ca.densify(rest)])
+    return _Symbolic(ca.vertcat(jf, m, jb), xi, q_dot, theta, terms, geo)
+
+
+def regressor_function(robot: Robot) -> ca.Function:
+    """``(xi, qdd) -> (Y, rest)``: the rows of the equations of motion, ``Y`` (2 x 3) their
+    Jacobian in ``p = (J_f, m, J_b)``, and ``rest`` (2,) what does not depend on ``p``
+    (zero up to rounding: tested). ``xi = (theta, phi, theta_dot, varphi_dot)``,
+    ``qdd = (theta_dd, varphi_dd)``."""
+    s = _symbolic(robot)
+    mass, _, _, coriolis, gravity, _, _ = s.terms
+    qdd = ca.SX.sym("qdd", 2)
+    rows = mass @ qdd + coriolis @ s.q_dot + gravity
+    y = ca.jacobian(rows, s.p)
+    rest = ca.substitute(rows, s.p, ca.DM.zeros(3))
+    return sx_function("regressor", [s.xi, qdd], [ca.densify(y), ca.densify(rest)])
 
 
 def momentum_regressor(robot: Robot) -> ca.Function:
@@ -60,23 +78,16 @@ def momentum_regressor(robot: Robot) -> ca.Function:
     ``(Y_pi(t_b) - Y_pi(t_a) - int Y_f dt) p = int (u - tau_f, 0) dt``: no acceleration
     appears, only the velocities, which a camera at 120 Hz gives far more precisely.
     """
-    jf, m, jb = ca.SX.sym("J_f"), ca.SX.sym("m"), ca.SX.sym("J_b")
-    prm = robot.params
-    geo = robot.dynamics.sym.geo
-    theta, theta_dot, varphi_dot = ca.SX.sym("theta"), ca.SX.sym("theta_dot"), ca.SX.sym("vd")
-    q_dot = ca.vertcat(theta_dot, varphi_dot)
-    mass, dmass, _, _, _, _, potential = eom_terms(
-        geo, theta, q_dot, m, jb, jf, prm.rolling_radius, prm.gravity
-    )
-    pi = mass @ q_dot
+    s = _symbolic(robot)
+    mass, dmass, _, _, _, _, potential = s.terms
+    geo: Any = s.geo
+    pi = mass @ s.q_dot
     force = ca.vertcat(
-        -ca.jacobian(potential, theta),
-        0.5 * ca.dot(q_dot, dmass @ q_dot) - geo.d_dvarphi(potential),
+        -ca.jacobian(potential, s.theta),
+        0.5 * ca.dot(s.q_dot, dmass @ s.q_dot) - geo.d_dvarphi(potential),
     )
-    xi = ca.vertcat(theta, geo.phi, theta_dot, varphi_dot)
-    p = ca.vertcat(jf, m, jb)
     return sx_function(
         "momentum_regressor",
-        [xi],
-        [ca.densify(ca.jacobian(pi, p)), ca.densify(ca.jacobian(force, p))],
+        [s.xi],
+        [ca.densify(ca.jacobian(pi, s.p)), ca.densify(ca.jacobian(force, s.p))],
     )

@@ -70,7 +70,7 @@ MAX_SAMPLES = 1e6
 #: Default acceleration uncertainty of the observer (rad/s^2). Chosen by 30-run
 #: realistic studies of examples/robust_orbit.toml with ``[loop] observer_sigma_acc``
 #: set (``butterfly-robot robustness --runs 30 --theta-error 0.05 --speed-error 0.1``,
-#: disturbance estimate on): held in 2/30 runs at 0.5, 15/30 at 0.1, 18/30 at 0.05.
+#: disturbance estimate on): held in 2/30 runs at 0.5, 14/30 at 0.1, 17/30 at 0.05.
 SIGMA_ACC = 0.05
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
