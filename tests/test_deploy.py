@@ -269,7 +269,7 @@ def test_export_refuses_a_loop_without_camera(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def test_cli_export_and_sil(tmp_path):
+def test_cli_export_refuses_to_overwrite(tmp_path):
     from butterfly_robot.cli.main import main
 
     out = tmp_path / "c"
@@ -277,10 +277,14 @@ def test_cli_export_and_sil(tmp_path):
     # Refuses to write over it without --force, and the folder stays whole.
     assert main(["export-controller", "--config", str(CONFIG), "--out", str(out)]) != 0
     assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == set(EXPORT_FILES)
-    if shutil.which("make"):
-        proc = subprocess.run(
-            ["make", "-s", "-C", str(tmp_path / "c"), "bfr_main", "CFLAGS=-O0"],
-            capture_output=True,
-            text=True,
-        )
-        assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_the_exported_makefile_builds(setup, tmp_path):
+    folder = tmp_path / "c"
+    shutil.copytree(setup[1], folder)
+    proc = subprocess.run(["make", "-s", "-C", str(folder)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("libbfr_controller.a", "libbfr_controller.so", "bfr_main"):
+        assert (folder / name).is_file()
