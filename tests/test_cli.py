@@ -187,3 +187,24 @@ def test_simulate_routes_are_recorded_and_agree(tmp_path):
         runs[route] = SimulationResult.load(out / "run.npz")
     a, b = runs.values()
     np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-11)
+
+
+def test_version_and_help_start_without_the_numerical_stack():
+    """`--version` and `--help` import neither NumPy, SciPy nor CasADi (they cost most of
+    a command's start-up); measured as modules loaded, not as wall time."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from butterfly_robot.cli.main import main\n"
+        "for argv in (['--version'], ['--help']):\n"
+        "    try:\n"
+        "        main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'matplotlib') if m in sys.modules]\n"
+        "print('HEAVY', heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "HEAVY []" in out.stdout, out.stdout[-500:]

@@ -8,8 +8,9 @@ Public API (see ``docs/naming.md`` for the symbols)::
     robot.dynamics.mass_matrix([theta, varphi, theta_dot, varphi_dot])
 """
 
+from typing import TYPE_CHECKING, Any
+
 from butterfly_robot._version import __version__
-from butterfly_robot.config import LaunchState, RobotConfig, load_config, save_config
 from butterfly_robot.errors import (
     ButterflyError,
     ConfigError,
@@ -17,20 +18,62 @@ from butterfly_robot.errors import (
     FrameGeometryError,
     VHCError,
 )
-from butterfly_robot.model import (
-    BallParameters,
-    Butterfly,
-    Circle,
-    CircleModel,
-    CustomShape,
-    Dynamics,
-    Ellipse,
-    FourierShape,
-    Geometry,
-    Robot,
-    RobotParameters,
-)
-from butterfly_robot.planning.vhc import AtanVHC, CustomVHC, FourierVHC, SineVHC
+
+if TYPE_CHECKING:
+    from butterfly_robot.config import LaunchState, RobotConfig, load_config, save_config
+    from butterfly_robot.model import (
+        BallParameters,
+        Butterfly,
+        Circle,
+        CircleModel,
+        CustomShape,
+        Dynamics,
+        Ellipse,
+        FourierShape,
+        Geometry,
+        Robot,
+        RobotParameters,
+    )
+    from butterfly_robot.planning.vhc import AtanVHC, CustomVHC, FourierVHC, SineVHC
+
+# The public names load on first use (PEP 562): `butterfly-robot --version` and the
+# help text then start without NumPy, SciPy or CasADi.
+_LAZY = {
+    **dict.fromkeys(("LaunchState", "RobotConfig", "load_config", "save_config"), "config"),
+    **dict.fromkeys(
+        (
+            "BallParameters",
+            "Butterfly",
+            "Circle",
+            "CircleModel",
+            "CustomShape",
+            "Dynamics",
+            "Ellipse",
+            "FourierShape",
+            "Geometry",
+            "Robot",
+            "RobotParameters",
+        ),
+        "model",
+    ),
+    **dict.fromkeys(("AtanVHC", "CustomVHC", "FourierVHC", "SineVHC"), "planning.vhc"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'butterfly_robot' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"butterfly_robot.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "AtanVHC",

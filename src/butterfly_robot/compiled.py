@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from butterfly_robot._version import __version__
+from butterfly_robot._cache import cache_location
 from butterfly_robot.errors import CompilerError
 
 __all__ = [
@@ -64,17 +64,6 @@ CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
 class CompiledRouteWarning(RuntimeWarning):
     """The compiled route is not available; the package runs interpreted (same numbers)."""
-
-
-def cache_location() -> Path:
-    """Where the compiled libraries of this version go (not created)."""
-    env = os.environ.get("BUTTERFLY_ROBOT_CACHE")
-    if env:
-        base = Path(env)
-    else:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        base = (Path(xdg) if xdg else Path.home() / ".cache") / "butterfly-robot"
-    return base / __version__
 
 
 def cache_dir() -> Path:

@@ -34,7 +34,7 @@ EXIT_BROKEN_PIPE = 141
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    from butterfly_robot.compiled import cache_location
+    from butterfly_robot._cache import cache_location
 
     parser = argparse.ArgumentParser(
         prog="butterfly-robot",

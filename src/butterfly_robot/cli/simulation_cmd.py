@@ -7,8 +7,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from butterfly_robot.cli._output import Progress, print_summary
 
 CONTROLLERS = ("none", "feedforward", "stabilizing")
@@ -141,6 +139,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     result = with_verdict(result, verdict)
     summary = result.summary()
     summary.pop("events")
+    import numpy as np
+
     if args.controller == "stabilizing" and np.all(np.isfinite(result.states[-1])):
         xi = robot.dynamics.to_internal(result.states[-1])
         summary["transverse_error_final"] = stab.controller.transverse_internal(xi).tolist()
