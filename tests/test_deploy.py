@@ -288,3 +288,13 @@ def test_the_exported_makefile_builds(setup, tmp_path):
     assert proc.returncode == 0, proc.stderr
     for name in ("libbfr_controller.a", "libbfr_controller.so", "bfr_main"):
         assert (folder / name).is_file()
+
+
+@pytest.mark.slow
+def test_bench_times_the_exported_step():
+    from butterfly_robot.deploy.bench import bench_exported_step
+
+    res = bench_exported_step(load_config(CONFIG), steps=20_000, seconds=0.5)
+    assert res["steps"] == 20_000
+    assert 0 < res["median_us"] <= res["p999_us"]
+    assert res["context_bytes"] > 1000

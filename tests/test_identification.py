@@ -123,7 +123,7 @@ def test_what_the_data_cannot_see_is_not_a_number():
 @pytest.fixture(scope="module")
 def log_set():
     cfg = load_config(CONFIG)
-    return cfg, synthetic_log_set(cfg, duration=3.0, frame_only_dwell=0.5)
+    return cfg, synthetic_log_set(cfg, duration=3.0, frame_only_dwell=0.0, directions=(1.0,))
 
 
 def test_ball_row_alone_sees_only_the_ratio(log_set):

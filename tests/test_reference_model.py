@@ -64,7 +64,17 @@ def test_reference_stabilizing_torque_matches_the_controller():
 
 
 def test_bench_cli_json(capsys):
-    argv = ["bench", "--json", "--batch", "2", "--repeats", "1", "--skip-reference-stabilized"]
+    argv = [
+        "bench",
+        "--json",
+        "--batch",
+        "2",
+        "--repeats",
+        "1",
+        "--skip-reference-stabilized",
+        "--exported-steps",
+        "0",  # the exported controller's benchmark has its own (slow) test
+    ]
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["open_loop_5s_ms"]["first_period_agreement_rad"] < 1e-4

@@ -123,13 +123,15 @@ def synthetic_log_set(
     duration: float = 20.0,
     frame_only_dwell: float = 2.0,
     seed: int = 1,
+    directions: Sequence[float] = (1.0, -1.0),
 ) -> list[RecordedRun]:
     """Logs of a robot whose parameters differ from ``config`` by ``truth``.
 
     Two rolling runs of the config's stabilized motion in the realistic loop (camera
     at 120 Hz with noise and latency, quantized encoder, torque limit), one launched
     forwards and one backwards (the frame then turns the other way, for the backward
-    Coulomb friction), and one frame-only speed run (:func:`frame_only_run`). The
+    Coulomb friction), and one frame-only speed run (:func:`frame_only_run`;
+    ``frame_only_dwell = 0``: none). ``directions`` picks the rolling runs. The
     controller and observer know only ``config``.
     """
     from dataclasses import replace as dc_replace
@@ -144,7 +146,7 @@ def synthetic_log_set(
 
     tr = truth or SyntheticTruth()
     runs = []
-    for k, sign in enumerate((1.0, -1.0)):
+    for k, sign in enumerate(directions):
         cfg = dc_replace(
             config, launch=dc_replace(config.launch, varphi_dot=sign * config.launch.varphi_dot)
         )
@@ -175,6 +177,8 @@ def synthetic_log_set(
             )
         )
     truth_vals = tr.values(config)
+    if frame_only_dwell <= 0:
+        return runs
     runs.append(
         frame_only_run(
             truth_vals["frame_inertia"],
