@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from butterfly_robot import SineVHC
@@ -63,7 +64,9 @@ def test_reference_stabilizing_torque_matches_the_controller():
         assert abs(u_ref - u_pkg) <= 1e-5 * max(abs(u_pkg), 1e-3)
 
 
+@pytest.mark.slow
 def test_bench_cli_json(capsys):
+    """The whole bench command (about 20 s: it builds and times every route)."""
     argv = [
         "bench",
         "--json",
