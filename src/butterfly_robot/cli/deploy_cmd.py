@@ -13,16 +13,14 @@ from butterfly_robot.cli._output import print_summary
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
-    from butterfly_robot.deploy import ExportSettings, export_controller
+    from butterfly_robot.deploy import export_controller, export_settings
     from butterfly_robot.io import prepare_output_dir
-    from butterfly_robot.simulation.closed_loop import loop_options
 
     cfg = load_config(args.config)
     prepare_output_dir(Path(args.out), force=args.force)
-    opts = loop_options(cfg.loop, realistic=True)
-    settings = ExportSettings(
-        control_rate=args.control_rate if args.control_rate is not None else opts.control_rate,
-        torque_limit=cfg.hardware.torque_limit,
+    settings = export_settings(
+        cfg,
+        control_rate=args.control_rate,
         safe_torque=args.safe_torque,
         camera_timeout=args.camera_timeout,
         max_latency=args.max_latency,
@@ -62,7 +60,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if args.out:
         prepare_output_dir(Path(args.out), force=args.force)
     opts = loop_options(cfg.loop, realistic=True)
-    counts = opts.encoder_counts or 2**24
+    counts = opts.observer_settings().encoder_counts
     run = read_log(args.log, encoder_rad_per_count=2 * math.pi / counts)
     use_c = False if args.no_c else None
     result = replay(

@@ -32,7 +32,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             raise ValueError(f"--free: unknown {unknown}; choose from {', '.join(PARAMETERS)}")
     rows = [r.strip() for r in args.rows.split(",") if r.strip()]
     opts = loop_options(cfg.loop, realistic=True)
-    q = 2 * math.pi / (opts.encoder_counts or 2**24)
+    q = 2 * math.pi / opts.observer_settings().encoder_counts
     runs = [read_log(p, encoder_rad_per_count=q) for p in args.log]
     quiet = args.json and not args.progress
     res = identify(

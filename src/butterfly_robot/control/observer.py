@@ -34,7 +34,14 @@ from numpy.typing import NDArray
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 
-__all__ = ["EKFSettings", "LatencyEKF", "ekf_functions", "process_noise", "rk4_step_function"]
+__all__ = [
+    "P0_DIAG",
+    "EKFSettings",
+    "LatencyEKF",
+    "ekf_functions",
+    "process_noise",
+    "rk4_step_function",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -85,6 +92,9 @@ def rk4_step_function(
 
 #: Prior std of the disturbance torque (N m).
 DISTURBANCE_STD0 = 5e-3
+#: Initial covariance of the estimate ``(theta, phi, theta_dot, varphi_dot)`` that the
+#: realistic loop and the exported controller start from (rad^2, rad^2/s^2).
+P0_DIAG = (1e-8, 1e-6, 1e-4, 1e-2)
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,6 @@ from butterfly_robot.deploy.library import (
     ExportedController,
     StepOutput,
     build_program,
-    build_shared,
     describe_status,
 )
 
@@ -40,13 +39,27 @@ __all__ = [
     "ExportedController",
     "StepOutput",
     "build_program",
-    "build_shared",
     "controller_sources",
     "describe_status",
     "export_controller",
+    "export_settings",
     "phase_table",
     "sources_from_config",
 ]
+
+
+def export_settings(config: RobotConfig, **overrides: Any) -> ExportSettings:
+    """:class:`ExportSettings` for ``config``: its ``[loop]`` control rate (1 kHz by
+    default) and its ``[hardware]`` torque limit, then ``overrides`` (``None`` values
+    are ignored)."""
+    from butterfly_robot.simulation.closed_loop import loop_options
+
+    kw: dict[str, Any] = {
+        "control_rate": loop_options(config.loop, realistic=True).control_rate,
+        "torque_limit": config.hardware.torque_limit,
+    }
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return ExportSettings(**kw)
 
 
 def sources_from_config(
@@ -61,29 +74,21 @@ def sources_from_config(
     ``camera_noise_m``, ``encoder_counts``). The torque limit defaults to
     ``[hardware] torque_limit_Nm``. ``stabilizer``: the design for ``config`` at
     ``settings.control_rate`` if already built (it is not checked)."""
-    from butterfly_robot.control import EKFSettings, stabilizer_from_config
+    from butterfly_robot.control import stabilizer_from_config
     from butterfly_robot.simulation import on_constraint
     from butterfly_robot.simulation.closed_loop import loop_options
 
     opts = loop_options(config.loop, realistic=True)
     if settings is None:
-        settings = ExportSettings(
-            control_rate=opts.control_rate, torque_limit=config.hardware.torque_limit
-        )
+        settings = export_settings(config)
     if opts.camera_rate is None:
         raise ValueError(
             "the exported controller runs an observer: `loop.camera_rate_hz` "
             "must not be switched off"
         )
-    observer = EKFSettings(
-        opts.sigma_acc,
-        opts.camera_noise,
-        opts.encoder_counts or 2**24,
-        opts.disturbance_sigma,
-    )
     stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
-    return controller_sources(stab, observer, settings, x0, config_text)
+    return controller_sources(stab, opts.observer_settings(), settings, x0, config_text)
 
 
 def export_controller(

@@ -34,7 +34,7 @@ import numpy as np
 
 from butterfly_robot._checks import real
 from butterfly_robot._version import __version__
-from butterfly_robot.control.observer import DISTURBANCE_STD0, ekf_functions
+from butterfly_robot.control.observer import DISTURBANCE_STD0, P0_DIAG, ekf_functions
 from butterfly_robot.model._casadi import sx_function
 
 __all__ = ["EXPORT_FILES", "ControllerSources", "ExportSettings", "controller_sources"]
@@ -53,9 +53,6 @@ EXPORT_FILES = (
     "phase_table.json",
     "export.json",
 )
-#: Initial covariance of the estimate (theta, phi, theta_dot, varphi_dot), as in the
-#: package's realistic loop (rad^2, rad^2/s^2).
-P0_DIAG = (1e-8, 1e-6, 1e-4, 1e-2)
 #: Rows of the exported phase table.
 TABLE_POINTS = 2048
 
@@ -226,7 +223,7 @@ def controller_sources(
         "BFR_MAX_LATENCY_S": (_c(settings.max_latency), "oldest usable camera sample (s)"),
         "BFR_ENCODER_RAD_PER_COUNT": (_c(q_enc), "frame encoder resolution (rad/count)"),
         "BFR_ENCODER_VARIANCE": (_c(q_enc**2 / 12), "encoder quantization variance (rad^2)"),
-        "BFR_CAMERA_NOISE_M": (_c(max(observer.camera_noise, 1e-6)), "camera noise std (m)"),
+        "BFR_CAMERA_NOISE_M": (_c(observer.camera_noise), "camera noise std (m)"),
         "BFR_TORQUE_LIMIT_NM": (_c(settings.torque_limit), "torque clamp (N m)"),
         "BFR_SAFE_TORQUE_NM": (_c(settings.safe_torque), "torque in a fault (N m)"),
         "BFR_CAMERA_TIMEOUT_S": (_c(settings.camera_timeout), "camera watchdog (s)"),

@@ -26,24 +26,25 @@ __all__ = [
     "ExportedController",
     "StepOutput",
     "build_program",
-    "build_shared",
     "describe_status",
 ]
 
 FloatArray = NDArray[np.float64]
 
-#: Status bits of ``bfr_step`` (``bfr_controller.h``).
+#: Status bits of ``bfr_step``, as ``bfr_controller.h`` defines them.
+CAMERA_LOST, BAD_INPUT, ROLLED_BACK, DIVERGED = 1, 2, 4, 8
+SATURATED, CAMERA_REJECTED, TIMING = 256, 512, 1024
 STATUS_BITS = {
-    1: "camera_lost",
-    2: "bad_input",
-    4: "rolled_back",
-    8: "diverged",
-    256: "saturated",
-    512: "camera_rejected",
-    1024: "timing",
+    CAMERA_LOST: "camera_lost",
+    BAD_INPUT: "bad_input",
+    ROLLED_BACK: "rolled_back",
+    DIVERGED: "diverged",
+    SATURATED: "saturated",
+    CAMERA_REJECTED: "camera_rejected",
+    TIMING: "timing",
 }
 #: The fault bits: torque at the safe value while one is set.
-FAULTS = 15
+FAULTS = CAMERA_LOST | BAD_INPUT | ROLLED_BACK | DIVERGED
 #: Flags of every build: strict C99, and no fused multiply-add contraction (the
 #: package's compiled route uses the same, so the numbers agree bit for bit).
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off")
@@ -79,30 +80,6 @@ def _run(cmd: list[str], what: str) -> None:
         raise CompilerError(
             f"building {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}"
         )
-
-
-def build_shared(folder: str | Path, out: str | Path | None = None) -> Path:
-    """Compile the exported ``folder`` into a shared library (default
-    ``folder/libbfr_controller.so``) with the strict flags and ``-O2``."""
-    src = Path(folder)
-    target = Path(out) if out is not None else src / "libbfr_controller.so"
-    _run(
-        [
-            _cc(),
-            *STRICT,
-            "-O2",
-            "-shared",
-            "-fPIC",
-            "-I",
-            str(src),
-            *(str(src / f) for f in _SOURCES),
-            "-o",
-            str(target),
-            "-lm",
-        ],
-        "the shared library",
-    )
-    return target
 
 
 def build_program(

@@ -63,10 +63,10 @@ class ReplayResult:
     log: dict[str, Any]
 
     def summary(self) -> dict[str, Any]:
-        from butterfly_robot.deploy.library import describe_status
+        from butterfly_robot.deploy.library import FAULTS, describe_status
 
         seen = int(np.bitwise_or.reduce(self.status)) if len(self.status) else 0
-        faulted = np.flatnonzero(self.status & 15)
+        faulted = np.flatnonzero(self.status & FAULTS)
         out: dict[str, Any] = {
             **self.log,
             "max_abs_torque_python_minus_logged_Nm": float(
@@ -179,8 +179,8 @@ def replay(
     import tempfile
 
     from butterfly_robot.compiled import compiler
-    from butterfly_robot.control import EKFSettings, stabilizer_from_config
-    from butterfly_robot.deploy import ExportedController, ExportSettings, sources_from_config
+    from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.deploy import ExportedController, export_settings, sources_from_config
     from butterfly_robot.deploy.runtime import PythonController
     from butterfly_robot.simulation import on_constraint
     from butterfly_robot.simulation.closed_loop import loop_options
@@ -189,12 +189,8 @@ def replay(
     latency = opts.camera_latency if camera_latency is None else float(camera_latency)
     if not (math.isfinite(latency) and latency >= 0):
         raise ValueError(f"`camera_latency` must be >= 0 s, got {camera_latency!r}")
-    settings = ExportSettings(
-        control_rate=opts.control_rate, torque_limit=config.hardware.torque_limit
-    )
-    observer = EKFSettings(
-        opts.sigma_acc, opts.camera_noise, opts.encoder_counts or 2**24, opts.disturbance_sigma
-    )
+    settings = export_settings(config)
+    observer = opts.observer_settings()
     stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
     routes: list[Any] = [PythonController(stab, observer, settings, x0)]

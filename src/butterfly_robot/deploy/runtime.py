@@ -18,9 +18,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from butterfly_robot.control.observer import EKFSettings, LatencyEKF
-from butterfly_robot.deploy.export import P0_DIAG, ExportSettings
-from butterfly_robot.deploy.library import StepOutput
+from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF
+from butterfly_robot.deploy.export import ExportSettings
+from butterfly_robot.deploy.library import (
+    BAD_INPUT,
+    CAMERA_LOST,
+    CAMERA_REJECTED,
+    DIVERGED,
+    ROLLED_BACK,
+    SATURATED,
+    TIMING,
+    StepOutput,
+)
 
 __all__ = ["PythonController"]
 
@@ -68,20 +77,14 @@ class PythonController:
         self._t_cam = math.nan
         self._u_prev = 0.0
         if not np.all(np.isfinite(x)):
-            self._faults = 2
-            return 2
+            self._faults = BAD_INPUT
+            return BAD_INPUT
         dyn = self.stabilizer.robot.dynamics
-        obs = EKFSettings(
-            self.observer.sigma_acc,
-            max(self.observer.camera_noise, 1e-6),
-            self.observer.encoder_counts,
-            self.observer.disturbance_sigma,
-        )
         self._ekf = LatencyEKF(
             dyn,
             self.h,
             self.settings.history - 2,
-            obs,
+            self.observer,
             dyn.to_internal(x),
             np.diag(P0_DIAG),
             compiled=self._compiled,
@@ -107,8 +110,8 @@ class PythonController:
             or abs(counts) > _MAX_COUNTS
             or (self._started and not t > self._t_prev)
         ):
-            self._faults |= 2
-        if not self._faults & 2:
+            self._faults |= BAD_INPUT
+        if not self._faults & BAD_INPUT:
             theta = counts * self._q
             if not self._started:
                 self._started = True
@@ -116,7 +119,7 @@ class PythonController:
             else:
                 dt = t - self._t_prev
                 if dt < 0.5 * self.h or dt > 1.5 * self.h:
-                    warn |= 1024
+                    warn |= TIMING
                 ekf.step(self._u_prev, theta)
             self._t_prev = t
             if camera is not None:
@@ -133,32 +136,32 @@ class PythonController:
                     ekf.camera(steps_ago, np.array([x, y]), ekf.history[idx][3])
                     self._t_cam = max(self._t_cam, tc)
                 else:
-                    warn |= 512
+                    warn |= CAMERA_REJECTED
             if t - self._t_cam > s.camera_timeout:
-                self._faults |= 1
+                self._faults |= CAMERA_LOST
         xi = ekf.xi
         u, x_perp = math.nan, np.full(3, math.nan)
         varphi = math.nan
         if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.p))):
-            self._faults |= 8
+            self._faults |= DIVERGED
         else:
             varphi = float(self.stabilizer.robot.dynamics.geometry.g(float(xi[1])))
             out = self._ctl.f_u(xi, self._p)
             u = float(out[0])
             x_perp = np.asarray(out[1], dtype=float).ravel()
             if not math.isfinite(u) or not abs(x_perp[0]) <= s.y_limit:
-                self._faults |= 8
+                self._faults |= DIVERGED
             if xi[3] * self._direction <= 0:
-                self._faults |= 4
+                self._faults |= ROLLED_BACK
         u = u - ekf.disturbance
         if self._faults:
             u = s.safe_torque
         if not math.isfinite(u):
             u = 0.0
         if u > s.torque_limit:
-            u, warn = s.torque_limit, warn | 256
+            u, warn = s.torque_limit, warn | SATURATED
         elif u < -s.torque_limit:
-            u, warn = -s.torque_limit, warn | 256
+            u, warn = -s.torque_limit, warn | SATURATED
         self._u_prev = u
         origin, period = self._ctl.phase_origin, self._ctl.period
         d = varphi - origin

@@ -296,47 +296,46 @@ def _prepare(
     th, th_d, _ = _savgol(theta, dt, s)
     cam = np.isfinite(run.camera_x) & np.isfinite(run.camera_y)
     half = max(s.polyorder + 2, round(s.window_s / dt)) // 2 + 1
-    if not np.any(cam):
-        # A frame-only run (the ball taken out): the frame row with J_f and friction only.
-        edge = np.zeros(len(grid), dtype=bool)
-        edge[:half] = edge[-half:] = True
-        slow = np.abs(th_d) < s.min_speed
-        dropped["edge"] = dropped.get("edge", 0) + int(np.count_nonzero(edge))
-        dropped["slow_frame"] = dropped.get("slow_frame", 0) + int(np.count_nonzero(slow & ~edge))
-        xi = np.stack([th, np.full(len(grid), math.nan), th_d, np.zeros(len(grid))], axis=1)
-        return _Prepared(grid, xi, u, ~(edge | slow), ball=False)
-    if np.count_nonzero(cam) < 10:
-        raise LogError(
-            f"{run.source}: {np.count_nonzero(cam)} camera frames; the ball row and the camera "
-            "latency need the ball's position (at least 10 frames; a frame-only run has none)"
-        )
-    tc = run.t[cam] - latency
-    th_c = np.interp(tc, grid, th)
-    x, y = run.camera_x[cam], run.camera_y[cam]
-    c, sn = np.cos(th_c), np.sin(th_c)
-    varphi_c = np.unwrap(np.arctan2(c * x + sn * y, -sn * x + c * y))
-    order = np.argsort(tc)
-    tc, varphi_c = tc[order], varphi_c[order]
-    keep_frames = np.concatenate([[True], np.diff(tc) > 0])
-    varphi = np.interp(grid, tc[keep_frames], varphi_c[keep_frames])
-    vp, vp_d, _ = _savgol(varphi, dt, replace(s, window_s=s.camera_window_s))
     edge = np.zeros(len(grid), dtype=bool)
     edge[:half] = edge[-half:] = True
-    edge |= (grid < tc[0] + s.window_s) | (grid > tc[-1] - s.window_s)
-    idx = np.searchsorted(tc, grid)
-    left = np.abs(grid - tc[np.clip(idx - 1, 0, len(tc) - 1)])
-    right = np.abs(tc[np.clip(idx, 0, len(tc) - 1)] - grid)
-    gap = np.minimum(left, right) > s.gap_s
+    gap = np.zeros(len(grid), dtype=bool)
+    ball = bool(np.any(cam))
+    if not ball:
+        # A frame-only run (the ball taken out): the frame row with J_f and friction only.
+        xi = np.stack([th, np.full(len(grid), math.nan), th_d, np.zeros(len(grid))], axis=1)
+    else:
+        if np.count_nonzero(cam) < 10:
+            raise LogError(
+                f"{run.source}: {np.count_nonzero(cam)} camera frames; the ball row and the "
+                "camera latency need the ball's position (at least 10 frames; a frame-only "
+                "run has none)"
+            )
+        tc = run.t[cam] - latency
+        th_c = np.interp(tc, grid, th)
+        x, y = run.camera_x[cam], run.camera_y[cam]
+        c, sn = np.cos(th_c), np.sin(th_c)
+        varphi_c = np.unwrap(np.arctan2(c * x + sn * y, -sn * x + c * y))
+        order = np.argsort(tc)
+        tc, varphi_c = tc[order], varphi_c[order]
+        keep_frames = np.concatenate([[True], np.diff(tc) > 0])
+        varphi = np.interp(grid, tc[keep_frames], varphi_c[keep_frames])
+        vp, vp_d, _ = _savgol(varphi, dt, replace(s, window_s=s.camera_window_s))
+        edge |= (grid < tc[0] + s.window_s) | (grid > tc[-1] - s.window_s)
+        idx = np.searchsorted(tc, grid)
+        left = np.abs(grid - tc[np.clip(idx - 1, 0, len(tc) - 1)])
+        right = np.abs(tc[np.clip(idx, 0, len(tc) - 1)] - grid)
+        gap = np.minimum(left, right) > s.gap_s
+        phi = robot.dynamics.geometry.phi_from_varphi(vp)
+        xi = np.stack([th, phi, th_d, vp_d], axis=1)
     slow = np.abs(th_d) < s.min_speed
     keep = ~(edge | gap | slow)
     dropped["edge"] = dropped.get("edge", 0) + int(np.count_nonzero(edge))
-    dropped["camera_gap"] = dropped.get("camera_gap", 0) + int(np.count_nonzero(gap & ~edge))
+    if ball:
+        dropped["camera_gap"] = dropped.get("camera_gap", 0) + int(np.count_nonzero(gap & ~edge))
     dropped["slow_frame"] = dropped.get("slow_frame", 0) + int(
         np.count_nonzero(slow & ~edge & ~gap)
     )
-    phi = robot.dynamics.geometry.phi_from_varphi(vp)
-    xi = np.stack([th, phi, th_d, vp_d], axis=1)
-    return _Prepared(grid, xi, u, keep, ball=True)
+    return _Prepared(grid, xi, u, keep, ball=ball)
 
 
 def _columns(

@@ -47,7 +47,7 @@ from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
-from butterfly_robot.control.observer import EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF, rk4_step_function
 from butterfly_robot.errors import CompilerError
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.robot import Robot
@@ -74,6 +74,8 @@ MAX_SAMPLES = 1e6
 SIGMA_ACC = 0.05
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
+#: Smallest camera noise std the observer assumes (m).
+CAMERA_NOISE_MIN = 1e-6
 #: Largest |mismatch| of one plant parameter (a fraction).
 MISMATCH_MAX = 0.5
 
@@ -266,6 +268,17 @@ class LoopOptions:
                 f"`record_measurements` must be True or False, got {self.record_measurements!r}"
             )
 
+    def observer_settings(self) -> EKFSettings:
+        """What the observer assumes: ``sigma_acc``, the camera noise (at least
+        :data:`CAMERA_NOISE_MIN`: a perfect camera would make the update singular), the
+        encoder (2^24 counts without one) and ``disturbance_sigma``."""
+        return EKFSettings(
+            self.sigma_acc,
+            max(self.camera_noise, CAMERA_NOISE_MIN),
+            self.encoder_counts or 2**24,
+            self.disturbance_sigma,
+        )
+
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("progress")
@@ -376,13 +389,13 @@ class _MeasurementLog:
         k: int,
         t: float,
         theta_enc: float,
-        enc_q: float,
+        counts: int | None,
         u: float,
         arrived: list[tuple[float, float, float]],
     ) -> None:
         self.t[k], self.theta[k], self.u[k] = t, theta_enc, u
-        if enc_q:
-            self.counts[k] = round(theta_enc / enc_q)
+        if counts is not None:
+            self.counts[k] = counts
         if arrived:
             # The last frame of the tick (with a fixed latency there is never more).
             self.cam[k] = arrived[-1]
@@ -491,25 +504,19 @@ def simulate_closed_loop(
     if exported is not None:
         exported.init(x0)
     elif observe:
-        xi_hat0 = nominal.to_internal(x0)
-        p0 = np.diag([1e-8, 1e-6, 1e-4, 1e-2])
         ekf = LatencyEKF(
             nominal,
             h,
             latency_steps,
-            EKFSettings(
-                opts.sigma_acc,
-                max(opts.camera_noise, 1e-6),
-                opts.encoder_counts or 2**24,
-                opts.disturbance_sigma,
-            ),
-            xi_hat0,
-            p0,
+            opts.observer_settings(),
+            nominal.to_internal(x0),
+            np.diag(P0_DIAG),
             compiled=compiled,
         )
     enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
     next_frame = 0.0
-    pending: list[tuple[int, FloatArray, float]] = []  # (arrival step, ball world pos, theta_enc)
+    # (arrival tick, capture tick, ball world position, theta_enc at capture)
+    pending: list[tuple[int, int, FloatArray, float]] = []
     every = max(1, round(opts.sample_dt * opts.control_rate))
     rec = _Recorder()
     status, message = "completed", f"ran the full {opts.duration:g} s"
@@ -526,7 +533,8 @@ def simulate_closed_loop(
     for k in range(n_steps + 1):
         t = k * h
         # Sensors at tick k.
-        theta_enc = math.floor(xi[0] / enc_q + 0.5) * enc_q if enc_q else float(xi[0])
+        counts = math.floor(xi[0] / enc_q + 0.5) if enc_q else 0
+        theta_enc = counts * enc_q if enc_q else float(xi[0])
         out = f_out(xi, u)
         fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
         pos = np.asarray(out[4]).ravel()
@@ -555,20 +563,17 @@ def simulate_closed_loop(
         # Camera capture at tick k; the frame arrives latency_steps later.
         if observe and t >= next_frame - 1e-12:
             noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
-            pending.append((k + latency_steps, noisy, theta_enc))
+            pending.append((k + latency_steps, k, noisy, theta_enc))
             next_frame += 1.0 / float(opts.camera_rate or 1.0)
         # Estimate.
         if exported is not None:
-            frame = None
             arrived = []
             # One frame per call (the C API's); with a fixed latency and camera_rate <=
             # control_rate frames never arrive two at a tick.
             if pending and pending[0][0] <= k:
-                arrival, ball, _ = pending.pop(0)
-                frame = ((arrival - latency_steps) * h, float(ball[0]), float(ball[1]))
-                arrived.append(frame)
-            counts = math.floor(xi[0] / enc_q + 0.5)
-            u = exported.step_torque(t, float(counts), frame)
+                _, k_cap, ball, _ = pending.pop(0)
+                arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
+            u = exported.step_torque(t, float(counts), arrived[0] if arrived else None)
             status_seen |= exported.last_status
         else:
             arrived = []
@@ -576,9 +581,9 @@ def simulate_closed_loop(
                 if k > 0:
                     ekf.step(u, theta_enc)
                 while pending and pending[0][0] <= k:
-                    arrival, ball, th_c = pending.pop(0)
-                    ekf.camera(k - (arrival - latency_steps), ball, th_c)
-                    arrived.append(((arrival - latency_steps) * h, float(ball[0]), float(ball[1])))
+                    _, k_cap, ball, th_c = pending.pop(0)
+                    ekf.camera(k - k_cap, ball, th_c)
+                    arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
                 xi_ctrl = ekf.xi
                 d_hat = ekf.disturbance
             else:
@@ -595,7 +600,7 @@ def simulate_closed_loop(
             if opts.torque_limit is not None:
                 u = min(max(u, -opts.torque_limit), opts.torque_limit)
         if log is not None:
-            log.add(k, t, theta_enc, enc_q, u, arrived)
+            log.add(k, t, theta_enc, counts if enc_q else None, u, arrived)
         xi = np.asarray(plant_step(xi, u)).ravel()
         if k % INTERRUPT_EVERY == 0:
             check_interrupt()
