@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from butterfly_robot.cli._cluster import add_cluster_arguments
 from butterfly_robot.cli._output import Progress, print_summary
 
 CONTROLLERS = ("none", "feedforward", "stabilizing")
@@ -198,11 +200,24 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         mu=args.mu,
         loop=args.loop,
     )
+    from butterfly_robot.cluster import ClusterSettings, study_executor
+
+    cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers)
     progress = Progress("runs") if (not args.json or args.progress) else None
-    res = run_robustness(cfg, spec, progress=progress)
+    with study_executor(cluster) as executor:
+        res = run_robustness(cfg, spec, executor=executor, progress=progress)
     if progress is not None:
         progress.close()
-    print_summary(res.summary(), args.json)
+    summary = res.summary()
+    summary["executor"] = cluster.describe()
+    print_summary(summary, args.json)
+    if res.lost:
+        print(
+            f"error: {len(res.lost)} of {spec.runs} runs were lost with their workers "
+            "(listed under `lost`); they count as not held",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -331,4 +346,5 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="realistic loop, sampled ideal loop, or the fast continuous native loop",
     )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
+    add_cluster_arguments(p)
     p.set_defaults(func=_cmd_robustness)

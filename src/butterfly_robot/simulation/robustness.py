@@ -1,6 +1,8 @@
 """Monte-Carlo robustness of the stabilized orbit.
 
-Each run draws, with its own seed derived from the study's seed: an initial error
+Each run draws, from its own seed (``numpy.random.SeedSequence(seed).spawn(runs)``: one
+child per run, so a run's draws and its loop's noise do not depend on how many workers
+there are, nor on the order runs finish in): an initial error
 ``theta - Theta(varphi0)`` uniform in ``+-theta_error`` (rad), a relative error of
 ``varphi_dot0`` uniform in ``+-speed_error``, and a relative plant mismatch of ball mass,
 frame inertia and ball radius, each uniform in ``+-mismatch``. Each run lasts ``duration``
@@ -19,18 +21,19 @@ it completes without losing contact or slipping, the ball rolls one way througho
 the torque does not sit on its limit, and over the last period the transverse error
 is within the config's ``[hold]`` tolerances. ``verdicts()`` counts the runs per verdict.
 
-Runs go through a :class:`concurrent.futures.Executor` (default: a process pool on the
-local cores). Pass any other, e.g. Dask's ``Client(...).get_executor()``, to run on a cluster;
-the work items are plain dictionaries and floats, so they pickle anywhere.
+Runs go through :func:`butterfly_robot.cluster.run_tasks`: a process pool on the local
+cores by default, or any :class:`concurrent.futures.Executor` (a Dask cluster through
+:func:`butterfly_robot.cluster.study_executor`); the work items are plain strings,
+dictionaries and floats, so they pickle anywhere. A run whose worker died is submitted
+again; one lost every time is in :attr:`RobustnessResult.lost` and counts as not held.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Callable
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from typing import Any
@@ -38,10 +41,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from butterfly_robot._interrupt import check as check_interrupt
-from butterfly_robot._interrupt import ignore_in_worker
+from butterfly_robot.cluster import LostTask, run_tasks
 
-__all__ = ["LOOPS", "RobustnessResult", "RobustnessRun", "RobustnessSpec", "run_robustness"]
+__all__ = [
+    "LOOPS",
+    "RobustnessResult",
+    "RobustnessRun",
+    "RobustnessSpec",
+    "run_robustness",
+    "run_seeds",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -104,14 +113,20 @@ class RobustnessRun:
 
 @dataclass(frozen=True)
 class RobustnessResult:
-    """All runs and their statistics."""
+    """All runs and their statistics.
+
+    ``runs`` holds the runs that came back; ``lost`` the runs whose worker died every
+    time they were submitted (:mod:`butterfly_robot.cluster`). A lost run counts as not
+    held: the success rate is over ``spec.runs``.
+    """
 
     spec: RobustnessSpec
     runs: tuple[RobustnessRun, ...]
+    lost: tuple[LostTask, ...] = ()
 
     @property
     def success_rate(self) -> float:
-        return sum(r.success for r in self.runs) / len(self.runs)
+        return sum(r.success for r in self.runs) / (len(self.runs) + len(self.lost))
 
     def final_error_percentiles(self, q: tuple[float, ...] = (50, 90, 99)) -> dict[str, Any]:
         """Percentiles of ``|y|``, ``|y_dot|``, ``|I|`` at the end of the completed runs."""
@@ -136,7 +151,10 @@ class RobustnessResult:
         from butterfly_robot.simulation.verdict import VERDICTS
 
         counts = {v: sum(r.verdict == v for r in self.runs) for v in VERDICTS}
-        return {v: n for v, n in counts.items() if n}
+        out = {v: n for v, n in counts.items() if n}
+        if self.lost:
+            out["lost"] = len(self.lost)
+        return out
 
     def failures(self) -> dict[str, int]:
         """Runs that did not hold the orbit, by verdict."""
@@ -144,8 +162,9 @@ class RobustnessResult:
 
     def summary(self) -> dict[str, Any]:
         return {
-            "runs": len(self.runs),
+            "runs": len(self.runs) + len(self.lost),
             "success_rate": self.success_rate,
+            "lost": [asdict(t) for t in self.lost],
             "verdicts": self.verdicts(),
             "failures": self.failures(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
@@ -163,8 +182,25 @@ def _stabilizer(config_json: str, control_rate: float | None) -> Any:
     return stabilizer_from_config(cfg, control_rate=control_rate)
 
 
+def run_seeds(spec: RobustnessSpec) -> list[tuple[list[float], int]]:
+    """Each run's draws ``(theta error, speed error, 3 mismatches)`` and its loop's seed.
+
+    Run ``i`` takes child ``i`` of ``SeedSequence(spec.seed)``; that child's two children
+    give the draws and the seed of the loop's noise.
+    """
+    scale = np.array(
+        [spec.theta_error, spec.speed_error, spec.mismatch, spec.mismatch, spec.mismatch]
+    )
+    out = []
+    for child in np.random.SeedSequence(spec.seed).spawn(spec.runs):
+        draw_seq, noise_seq = child.spawn(2)
+        draws = np.random.default_rng(draw_seq).uniform(-1.0, 1.0, 5) * scale
+        out.append((draws.tolist(), int(noise_seq.generate_state(1, np.uint64)[0])))
+    return out
+
+
 def _one_run(
-    config_json: str, spec_dict: dict[str, Any], index: int, draws: list[float]
+    config_json: str, spec_dict: dict[str, Any], index: int, draws: list[float], seed: int
 ) -> RobustnessRun:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
@@ -181,7 +217,7 @@ def _one_run(
             realistic=spec.loop == "realistic",
             duration=spec.duration,
             mu=spec.mu,
-            seed=spec.seed * 100_003 + index,
+            seed=seed,
             mismatch=Mismatch(m1, m2, m3),
         )
     )
@@ -228,15 +264,6 @@ def _one_run(
     )
 
 
-def _stop_workers(ex: ProcessPoolExecutor) -> None:
-    procs = list(getattr(ex, "_processes", {}).values())
-    ex.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        proc.terminate()
-    for proc in procs:
-        proc.join(timeout=5)
-
-
 def run_robustness(
     config: Any,
     spec: RobustnessSpec | None = None,
@@ -249,41 +276,17 @@ def run_robustness(
     Parameters
     ----------
     executor : concurrent.futures.Executor, optional
-        Where the runs go; default a ``ProcessPoolExecutor`` with one worker per core.
+        Where the runs go (e.g. :func:`butterfly_robot.cluster.study_executor`); default
+        a process pool with one worker per core. The result does not depend on it.
     progress : callable, optional
-        ``progress(done, total)`` after each finished run.
+        ``progress(done, total)`` each time a run finishes.
     """
     sp = spec if spec is not None else RobustnessSpec()
-    rng = np.random.default_rng(sp.seed)
-    draws = rng.uniform(-1.0, 1.0, size=(sp.runs, 5)) * np.array(
-        [sp.theta_error, sp.speed_error, sp.mismatch, sp.mismatch, sp.mismatch]
-    )
     config_json = json.dumps(config.to_dict())
     spec_dict = asdict(sp)
-    own = executor is None
-    ex = (
-        executor
-        if executor is not None
-        else ProcessPoolExecutor(max_workers=os.cpu_count() or 1, initializer=ignore_in_worker)
-    )
-    finished = False
-    try:
-        futures = [
-            ex.submit(_one_run, config_json, spec_dict, i, draws[i].tolist())
-            for i in range(sp.runs)
-        ]
-        runs = []
-        for n, fut in enumerate(futures, start=1):
-            runs.append(fut.result())
-            check_interrupt()
-            if progress is not None:
-                progress(n, sp.runs)
-        finished = True
-    finally:
-        if own:
-            if not finished and isinstance(ex, ProcessPoolExecutor):
-                # Interrupted or failed: do not wait for the runs in flight.
-                _stop_workers(ex)
-            else:
-                ex.shutdown(wait=True, cancel_futures=True)
-    return RobustnessResult(sp, tuple(runs))
+    tasks = [
+        (config_json, spec_dict, i, draws, seed) for i, (draws, seed) in enumerate(run_seeds(sp))
+    ]
+    out = run_tasks(_one_run, tasks, executor=executor, progress=progress)
+    runs = tuple(r for r in out.results if r is not None)
+    return RobustnessResult(sp, runs, out.lost)

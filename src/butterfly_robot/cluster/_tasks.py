@@ -1,0 +1,245 @@
+"""Run independent tasks on an executor; see :mod:`butterfly_robot.cluster`."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from butterfly_robot._interrupt import check as check_interrupt
+from butterfly_robot._interrupt import ignore_in_worker
+
+__all__ = [
+    "ClusterSettings",
+    "LostTask",
+    "TaskOutcome",
+    "local_pool",
+    "run_tasks",
+    "study_executor",
+]
+
+#: How often one task is submitted before it is reported lost (its worker died each time).
+MAX_ATTEMPTS = 3
+#: Seconds to wait for a Dask scheduler to answer before giving up.
+CONNECT_TIMEOUT_S = 30.0
+
+
+@dataclass(frozen=True)
+class ClusterSettings:
+    """Where the runs go. Both ``None``: the local process pool.
+
+    Attributes
+    ----------
+    scheduler : str or None
+        Address of a running Dask scheduler (``tcp://host:8786``).
+    workers : int or None
+        Start a Dask ``LocalCluster`` with this many worker processes (one thread each)
+        for the study, and close it afterwards.
+    """
+
+    scheduler: str | None = None
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.scheduler is not None and self.workers is not None:
+            raise ValueError(
+                "give `scheduler` (a running cluster) or `workers` (a LocalCluster started "
+                "for the study), not both"
+            )
+        if self.workers is not None and (
+            not isinstance(self.workers, int) or isinstance(self.workers, bool) or self.workers < 1
+        ):
+            raise ValueError(f"`workers` must be an integer >= 1, got {self.workers!r}")
+        if self.scheduler is not None and not (
+            isinstance(self.scheduler, str) and self.scheduler.strip()
+        ):
+            raise ValueError(
+                f"`scheduler` must be an address such as 'tcp://host:8786', got {self.scheduler!r}"
+            )
+
+    @property
+    def uses_dask(self) -> bool:
+        return self.scheduler is not None or self.workers is not None
+
+    def describe(self) -> str:
+        if self.scheduler is not None:
+            return f"Dask scheduler {self.scheduler}"
+        if self.workers is not None:
+            return f"Dask LocalCluster of {self.workers} workers"
+        return f"local process pool of {os.cpu_count() or 1} workers"
+
+
+@dataclass(frozen=True)
+class LostTask:
+    """A task whose worker died every time it ran."""
+
+    index: int
+    attempts: int
+    reason: str
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """Results in task order (``None`` where the task was lost) and the lost tasks."""
+
+    results: tuple[Any, ...]
+    lost: tuple[LostTask, ...]
+
+    @property
+    def complete(self) -> bool:
+        return not self.lost
+
+
+def local_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool whose workers leave Ctrl-C to the parent."""
+    return ProcessPoolExecutor(
+        max_workers=workers or os.cpu_count() or 1, initializer=ignore_in_worker
+    )
+
+
+def _dask() -> Any:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ImportError(
+            "running on Dask needs the `distributed` package: pip install "
+            '"butterfly-robot[dask]" (or pip install distributed)'
+        ) from exc
+    return distributed
+
+
+@contextmanager
+def study_executor(settings: ClusterSettings | None = None) -> Iterator[Executor | None]:
+    """An executor for :func:`run_tasks`, closed afterwards; ``None`` for the local pool.
+
+    ``None`` lets :func:`run_tasks` own the local pool, so that it can replace a pool
+    broken by a dead worker.
+    """
+    s = settings if settings is not None else ClusterSettings()
+    if not s.uses_dask:
+        yield None
+        return
+    distributed = _dask()
+    if s.workers is not None:
+        # Processes, one thread each: the loop holds the GIL, and a worker that dies
+        # must not take the others with it.
+        with (
+            distributed.LocalCluster(
+                n_workers=s.workers, threads_per_worker=1, processes=True, dashboard_address=None
+            ) as cluster,
+            distributed.Client(cluster) as client,
+        ):
+            yield client.get_executor(pure=False)
+        return
+    try:
+        client = distributed.Client(s.scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError) as exc:
+        raise ConnectionError(
+            f"cannot reach the Dask scheduler at {s.scheduler!r} ({exc}); start one "
+            "(`dask scheduler`) or pass its address as shown in its log"
+        ) from exc
+    with client:
+        yield client.get_executor(pure=False)
+
+
+def _worker_lost(exc: BaseException) -> bool:
+    """True if ``exc`` means the worker died, not that the task raised."""
+    if isinstance(exc, BrokenProcessPool):
+        return True
+    # distributed.KilledWorker, without importing distributed for the local pool.
+    return type(exc).__name__ == "KilledWorker"
+
+
+def run_tasks(
+    fn: Callable[..., Any],
+    tasks: Sequence[tuple[Any, ...]],
+    *,
+    executor: Executor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    max_attempts: int = MAX_ATTEMPTS,
+) -> TaskOutcome:
+    """``fn(*tasks[i])`` for every ``i``, through ``executor``; results in task order.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (it is pickled to the workers).
+    tasks : sequence of tuple
+        The arguments of each call.
+    executor : concurrent.futures.Executor, optional
+        Where the calls go (:func:`study_executor`); default a local process pool owned
+        by this call (replaced if a worker dies).
+    progress : callable, optional
+        ``progress(done, total)`` each time a task finishes, in completion order.
+    max_attempts : int
+        Submissions of one task before it is reported lost.
+    """
+    n = len(tasks)
+    results: list[Any] = [None] * n
+    attempts = [0] * n
+    lost: list[LostTask] = []
+    own = executor is None
+    ex: Executor = local_pool() if own else executor  # type: ignore[assignment]
+    done = 0
+    todo = list(range(n))
+    finished = False
+    try:
+        while todo:
+            futures: dict[Future[Any], int] = {}
+            for i in todo:
+                attempts[i] += 1
+                try:
+                    futures[ex.submit(fn, *tasks[i])] = i
+                except BrokenProcessPool as broken:  # the caller's pool died: nothing runs there
+                    lost.append(LostTask(i, attempts[i], f"BrokenProcessPool: {broken}"))
+                    done += 1
+            retry: list[int] = []
+            for fut in as_completed(futures):
+                i = futures[fut]
+                error = fut.exception()
+                if error is None:
+                    results[i] = fut.result()
+                    done += 1
+                    if progress is not None:
+                        progress(done, n)
+                elif _worker_lost(error):
+                    if attempts[i] < max_attempts:
+                        retry.append(i)
+                    else:
+                        lost.append(LostTask(i, attempts[i], f"{type(error).__name__}: {error}"))
+                        done += 1
+                        if progress is not None:
+                            progress(done, n)
+                else:
+                    raise error
+                check_interrupt()
+            todo = sorted(retry)
+            if todo and own and _broken(ex):
+                _stop(ex)  # type: ignore[arg-type]
+                ex = local_pool()
+        finished = True
+    finally:
+        if own:
+            if finished:
+                ex.shutdown(wait=True)
+            else:
+                # Interrupted or failed: do not wait for the runs in flight.
+                _stop(ex)  # type: ignore[arg-type]
+    return TaskOutcome(tuple(results), tuple(sorted(lost, key=lambda t: t.index)))
+
+
+def _broken(ex: Executor) -> bool:
+    return bool(getattr(ex, "_broken", False))
+
+
+def _stop(ex: ProcessPoolExecutor) -> None:
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
