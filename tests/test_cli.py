@@ -148,8 +148,8 @@ def test_plan_export_and_analyze_vhc(tmp_path, capsys):
         "theta_dot_min_rad_s": 0.086,
         "theta_dot_max_rad_s": 5.79394,
         "normal_force_min_N": 0.0215827,
-        "friction_coefficient_required": 0.362181,
-        "torque_peak_Nm": 0.0514375,
+        "friction_coefficient_required": 0.362619,
+        "torque_peak_Nm": 0.0514722,
         "min_launch_speed_rad_s": 4.216074,
     }
     for key, value in readme.items():

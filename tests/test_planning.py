@@ -263,7 +263,37 @@ def test_plan_names_the_hardware_limit_it_breaks(tmp_path, capsys):
     broken = {b["limit"].split()[0]: b for b in data["limits_broken"]}
     assert broken["torque"]["ratio"] == pytest.approx(data["torque_peak_Nm"] / 0.03)
     assert broken["friction"]["allowed"] == pytest.approx(0.3)
-    assert "torque (hardware.torque_limit_Nm): needs 0.05144 N m, 1.71 times" in data["message"]
+    assert "torque (hardware.torque_limit_Nm): needs 0.05147 N m, 1.72 times" in data["message"]
     # The defaults (0.1 N m, mu 0.6 with a 0.1 margin) hold the thesis' orbit.
     assert main(["plan", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["limits_broken"] == []
+
+
+def test_orbit_extremes_are_exact_not_the_largest_samples(reduced):
+    """The refined extremes of 501 samples agree with a 60 001-point sampling to 1e-7
+    relative, and no sample of either beats them (a maximum is not below a sample)."""
+    coarse = nominal_orbit(reduced, 0.0, 4.3, points=501)
+    fine = nominal_orbit(reduced, 0.0, 4.3, points=60_001)
+    s = coarse.summary()
+    sampled = {
+        "friction_coefficient_required": np.max(np.abs(fine.friction_force) / fine.normal_force),
+        "torque_peak_Nm": np.max(np.abs(fine.u)),
+        "normal_force_min_N": np.min(fine.normal_force),
+        "varphi_dot_min_rad_s": np.min(fine.varphi_dot),
+        "theta_dot_max_rad_s": np.max(fine.theta_dot),
+    }
+    for key, value in sampled.items():
+        assert s[key] == pytest.approx(value, rel=1e-7, abs=0), key
+    fine_max = np.max(np.abs(fine.friction_force) / fine.normal_force)
+    coarse_max = np.max(np.abs(coarse.friction_force) / coarse.normal_force)
+    # 501 samples miss the friction peak by about 1e-3 (the error the refinement removes).
+    assert (fine_max - coarse_max) / fine_max > 1e-4
+    for orbit in (coarse, fine):
+        ratio = np.abs(orbit.friction_force) / orbit.normal_force
+        assert np.max(ratio) <= s["friction_coefficient_required"] * (1 + 1e-12)
+        assert np.max(np.abs(orbit.u)) <= s["torque_peak_Nm"] * (1 + 1e-12)
+        assert np.min(orbit.normal_force) >= s["normal_force_min_N"] * (1 - 1e-12)
+        assert np.min(orbit.varphi_dot) >= s["varphi_dot_min_rad_s"] * (1 - 1e-12)
+    assert fine.summary()["friction_coefficient_required"] == pytest.approx(
+        s["friction_coefficient_required"], rel=1e-9
+    )

@@ -176,51 +176,76 @@ def run_tasks(
     progress : callable, optional
         ``progress(done, total)`` each time a task finishes, in completion order.
     max_attempts : int
-        Submissions of one task before it is reported lost.
+        Runs of one task that each lost their worker before it is reported lost.
+
+    Notes
+    -----
+    When a worker of the local pool dies, the whole pool breaks and every task in it
+    fails, whichever one killed it. Those tasks run again, one at a time in a fresh
+    pool, so that only the task that kills its worker is charged (and, after
+    ``max_attempts`` deaths, reported lost). Dask tells which task was on the dead
+    worker (``KilledWorker``, after its own retries); each such report is charged.
     """
     n = len(tasks)
     results: list[Any] = [None] * n
-    attempts = [0] * n
+    deaths = [0] * n
     lost: list[LostTask] = []
     own = executor is None
     ex: Executor = local_pool() if own else executor  # type: ignore[assignment]
     done = 0
-    todo = list(range(n))
     finished = False
+
+    def settle(i: int, fut: Future[Any] | None, error: BaseException | None) -> bool:
+        """Record task ``i``'s outcome; True if it must run again."""
+        nonlocal done
+        if error is None and fut is not None:
+            results[i] = fut.result()
+        elif error is not None and _worker_lost(error):
+            deaths[i] += 1
+            if deaths[i] < max_attempts and not (not own and isinstance(error, BrokenProcessPool)):
+                return True
+            lost.append(LostTask(i, deaths[i], f"{type(error).__name__}: {error}"))
+        elif error is not None:
+            raise error
+        done += 1
+        if progress is not None:
+            progress(done, n)
+        check_interrupt()
+        return False
+
     try:
+        # All at once.
+        futures: dict[Future[Any], int] = {}
+        broken: list[int] = []
+        for i in range(n):
+            try:
+                futures[ex.submit(fn, *tasks[i])] = i
+            except BrokenProcessPool:
+                broken.append(i)
+        for fut in as_completed(futures):
+            i = futures[fut]
+            error = fut.exception()
+            if own and isinstance(error, BrokenProcessPool):
+                broken.append(i)  # not charged yet: any task of the pool may have killed it
+            elif settle(i, fut, error):
+                broken.append(i)
+        # Then the tasks of a broken pool (or lost by Dask) one at a time.
+        todo = sorted(broken)
         while todo:
-            futures: dict[Future[Any], int] = {}
+            again = []
             for i in todo:
-                attempts[i] += 1
+                if own and _broken(ex):
+                    _stop(ex)  # type: ignore[arg-type]
+                    ex = local_pool()
                 try:
-                    futures[ex.submit(fn, *tasks[i])] = i
-                except BrokenProcessPool as broken:  # the caller's pool died: nothing runs there
-                    lost.append(LostTask(i, attempts[i], f"BrokenProcessPool: {broken}"))
-                    done += 1
-            retry: list[int] = []
-            for fut in as_completed(futures):
-                i = futures[fut]
-                error = fut.exception()
-                if error is None:
-                    results[i] = fut.result()
-                    done += 1
-                    if progress is not None:
-                        progress(done, n)
-                elif _worker_lost(error):
-                    if attempts[i] < max_attempts:
-                        retry.append(i)
-                    else:
-                        lost.append(LostTask(i, attempts[i], f"{type(error).__name__}: {error}"))
-                        done += 1
-                        if progress is not None:
-                            progress(done, n)
-                else:
-                    raise error
-                check_interrupt()
-            todo = sorted(retry)
-            if todo and own and _broken(ex):
-                _stop(ex)  # type: ignore[arg-type]
-                ex = local_pool()
+                    fut = ex.submit(fn, *tasks[i])
+                except BrokenProcessPool as exc:
+                    if settle(i, None, exc):
+                        again.append(i)
+                    continue
+                if settle(i, fut, fut.exception()):
+                    again.append(i)
+            todo = again
         finished = True
     finally:
         if own:

@@ -5,6 +5,12 @@ rtol 1e-12) until ``varphi`` has advanced by one period ``P`` (pi on symmetric
 frames), located by root finding. Along it ``theta = Theta(varphi)``,
 ``theta_dot = Theta' varphi_dot``, the torque of thesis eq. 4.4 and the constraint
 forces of the full model are evaluated.
+
+The extremes of the summary (peak torque, friction need, smallest ``F_n``, speed
+range) are not the largest samples: each candidate peak of the samples is refined on
+the integrator's dense solution by a bounded scalar search (:data:`PEAK_XTOL` in time),
+so they do not depend on ``points``. The samples miss a peak by ``O(h^2)``: 1.2e-3 of
+the friction need on the defaults at 501 points.
 """
 
 from __future__ import annotations
@@ -13,13 +19,14 @@ import csv
 import io
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
 
 from butterfly_robot._checks import integer
 from butterfly_robot._version import __version__
@@ -46,6 +53,12 @@ CSV_COLUMNS = (
 ORBIT_RTOL = 1e-12
 #: Longest time searched for one period (s) before giving up.
 MAX_PERIOD_S = 600.0
+#: Time resolution of the refined extremes, as a fraction of the period: a smooth peak
+#: is then located to O(PEAK_XTOL^2) relative in value.
+PEAK_XTOL = 1e-9
+#: Local maxima of the samples within this fraction of the signal's range below the
+#: largest one are refined too (another peak may be the true maximum).
+PEAK_CANDIDATES = 1e-2
 
 
 @dataclass(frozen=True)
@@ -64,6 +77,10 @@ class NominalOrbit:
         ``F_n > 0`` at every sample.
     end_state : ndarray, shape (2,)
         ``(varphi, varphi_dot)`` at t = T from the integration (periodicity check).
+    extremes : dict
+        Refined extremes on the dense solution, keys of :meth:`summary`
+        (``varphi_dot_min_rad_s``, ..., ``torque_peak_Nm``, ``friction_coefficient_required``);
+        empty for an orbit built from samples only.
     """
 
     period: float
@@ -78,6 +95,7 @@ class NominalOrbit:
     normal_force: FloatArray
     friction_force: FloatArray
     end_state: FloatArray
+    extremes: dict[str, float] = field(default_factory=dict)
 
     @property
     def states(self) -> FloatArray:
@@ -92,19 +110,30 @@ class NominalOrbit:
     def friction_coefficient_required(self) -> float:
         if not self.stays_on_frame:
             return math.inf
-        return float(np.max(np.abs(self.friction_force) / self.normal_force))
+        return self.extremes.get(
+            "friction_coefficient_required",
+            float(np.max(np.abs(self.friction_force) / self.normal_force)),
+        )
+
+    @property
+    def torque_peak(self) -> float:
+        """``max |u|`` over the orbit (N m)."""
+        return self.extremes.get("torque_peak_Nm", float(np.max(np.abs(self.u))))
 
     def summary(self) -> dict[str, Any]:
-        """The orbit's key numbers (units in the keys)."""
-        return {
-            "period_s": self.period,
+        """The orbit's key numbers (units in the keys); extremes refined (module doc)."""
+        sampled = {
             "varphi_dot_min_rad_s": float(np.min(self.varphi_dot)),
             "varphi_dot_max_rad_s": float(np.max(self.varphi_dot)),
             "theta_dot_min_rad_s": float(np.min(self.theta_dot)),
             "theta_dot_max_rad_s": float(np.max(self.theta_dot)),
             "normal_force_min_N": float(np.min(self.normal_force)),
+        }
+        return {
+            "period_s": self.period,
+            **{k: self.extremes.get(k, v) for k, v in sampled.items()},
             "friction_coefficient_required": self.friction_coefficient_required,
-            "torque_peak_Nm": float(np.max(np.abs(self.u))),
+            "torque_peak_Nm": self.torque_peak,
             "stays_on_frame": self.stays_on_frame,
         }
 
@@ -219,33 +248,100 @@ def nominal_orbit(
         )
     period = float(sol.t_events[0][0])
     t = np.linspace(0.0, period, points)
-    y = sol.sol(t)
     geo = reduced.dynamics.geometry
-    phi, vd = y[0], y[1]
-    phi[-1], vd[-1] = sol.y_events[0][0]
-    c = reduced.coefficients_phi(phi)
-    vdd = -(c["beta"] * vd**2 + c["gamma"]) / c["alpha"]
-    theta = c["Theta"]
-    theta_dot = c["Theta_prime"] * vd
-    xi = np.stack([theta, phi, theta_dot, vd], axis=1)
-    u = reduced.feedforward_internal(xi)
-    x = np.stack([theta, c["varphi"], theta_dot, vd], axis=1)
-    fn, fs = reduced.dynamics.constraint_forces(x, u)
     end_phi, end_vd = sol.y_events[0][0]
+
+    def along(times: FloatArray, exact_end: bool = False) -> dict[str, FloatArray]:
+        y = sol.sol(times)
+        phi, vd = y[0], y[1]
+        if exact_end:
+            phi[-1], vd[-1] = end_phi, end_vd
+        c = reduced.coefficients_phi(phi)
+        theta_dot = c["Theta_prime"] * vd
+        xi = np.stack([c["Theta"], phi, theta_dot, vd], axis=1)
+        u = reduced.feedforward_internal(xi)
+        x = np.stack([c["Theta"], c["varphi"], theta_dot, vd], axis=1)
+        fn, fs = reduced.dynamics.constraint_forces(x, u)
+        return {"c": c, "phi": phi, "vd": vd, "theta_dot": theta_dot, "u": u, "fn": fn, "fs": fs}
+
+    q = along(t, exact_end=True)
+    c, vd = q["c"], q["vd"]
+    vdd = -(c["beta"] * vd**2 + c["gamma"]) / c["alpha"]
+    extremes = _refined_extremes(along, t, q)
     return NominalOrbit(
         period=period,
         period_varphi=reduced.period,
         t=t,
-        theta=theta,
+        theta=c["Theta"],
         varphi=c["varphi"],
-        theta_dot=theta_dot,
+        theta_dot=q["theta_dot"],
         varphi_dot=vd,
         varphi_dd=vdd,
-        u=u,
-        normal_force=fn,
-        friction_force=fs,
+        u=q["u"],
+        normal_force=q["fn"],
+        friction_force=q["fs"],
         end_state=np.array([float(geo.g(end_phi)), float(end_vd)]),
+        extremes=extremes,
     )
+
+
+#: The refined extremes: summary key, signal, sign (+1 largest value, -1 smallest).
+_EXTREMES: tuple[tuple[str, str, float], ...] = (
+    ("varphi_dot_min_rad_s", "vd", -1.0),
+    ("varphi_dot_max_rad_s", "vd", 1.0),
+    ("theta_dot_min_rad_s", "theta_dot", -1.0),
+    ("theta_dot_max_rad_s", "theta_dot", 1.0),
+    ("normal_force_min_N", "fn", -1.0),
+)
+
+
+def _signals(q: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    out = {k: q[k] for k in ("vd", "theta_dot", "fn", "u")}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["ratio"] = q["fs"] / q["fn"]
+    return out
+
+
+def _refined_max(along: Any, t: FloatArray, name: str, sign: float, samples: FloatArray) -> float:
+    """Largest ``sign * signal`` over the period, refined around each candidate sample."""
+    period = float(t[-1])
+    z = sign * samples[:-1]  # the last sample is the first phase again
+    n = z.size
+    best = float(np.max(z))
+    left, right = np.roll(z, 1), np.roll(z, -1)
+    floor = best - PEAK_CANDIDATES * max(float(np.ptp(z)), abs(best), 1e-300)
+    candidates = np.flatnonzero((z >= left) & (z >= right) & (z >= floor))
+    h = period / n
+
+    def value(tau: float) -> float:
+        time = np.array([tau % period])
+        return float(sign * _signals(along(time))[name][0])
+
+    for i in candidates:
+        centre = float(t[i])
+        res = minimize_scalar(
+            lambda tau: -value(tau),
+            bounds=(centre - h, centre + h),
+            method="bounded",
+            options={"xatol": PEAK_XTOL * period},
+        )
+        if res.success and math.isfinite(res.fun):
+            best = max(best, -float(res.fun))
+    return sign * best
+
+
+def _refined_extremes(along: Any, t: FloatArray, q: dict[str, FloatArray]) -> dict[str, float]:
+    sig = _signals(q)
+    out = {key: _refined_max(along, t, name, sign, sig[name]) for key, name, sign in _EXTREMES}
+    out["torque_peak_Nm"] = max(
+        _refined_max(along, t, "u", 1.0, sig["u"]), -_refined_max(along, t, "u", -1.0, sig["u"])
+    )
+    if np.all(q["fn"] > 0) and out["normal_force_min_N"] > 0:
+        out["friction_coefficient_required"] = max(
+            _refined_max(along, t, "ratio", 1.0, sig["ratio"]),
+            -_refined_max(along, t, "ratio", -1.0, sig["ratio"]),
+        )
+    return out
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.feasibility import FeasibilityReport, analyze
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
@@ -52,7 +50,7 @@ def hardware_breaches(orbit: NominalOrbit, hardware: Any) -> tuple[LimitBreach, 
     """The limits of ``hardware`` (a :class:`~butterfly_robot.config.HardwareLimits`)
     that the orbit needs more than: torque, friction (with its margin), frame speed."""
     out = []
-    torque = float(np.max(np.abs(orbit.u)))
+    torque = orbit.torque_peak
     if torque > hardware.torque_limit:
         out.append(
             LimitBreach("torque (hardware.torque_limit_Nm)", torque, hardware.torque_limit, "N m")
@@ -69,7 +67,8 @@ def hardware_breaches(orbit: NominalOrbit, hardware: Any) -> tuple[LimitBreach, 
             )
         )
     if hardware.speed_limit is not None:
-        speed = float(np.max(np.abs(orbit.theta_dot)))
+        o = orbit.summary()
+        speed = max(abs(o["theta_dot_min_rad_s"]), abs(o["theta_dot_max_rad_s"]))
         if speed > hardware.speed_limit:
             out.append(
                 LimitBreach(
