@@ -251,7 +251,7 @@ def nominal_orbit(
     geo = reduced.dynamics.geometry
     end_phi, end_vd = sol.y_events[0][0]
 
-    def along(times: FloatArray, exact_end: bool = False) -> dict[str, FloatArray]:
+    def along(times: FloatArray, exact_end: bool = False) -> dict[str, Any]:
         y = sol.sol(times)
         phi, vd = y[0], y[1]
         if exact_end:
@@ -295,7 +295,7 @@ _EXTREMES: tuple[tuple[str, str, float], ...] = (
 )
 
 
-def _signals(q: dict[str, FloatArray]) -> dict[str, FloatArray]:
+def _signals(q: dict[str, Any]) -> dict[str, FloatArray]:
     out = {k: q[k] for k in ("vd", "theta_dot", "fn", "u")}
     with np.errstate(divide="ignore", invalid="ignore"):
         out["ratio"] = q["fs"] / q["fn"]
@@ -330,7 +330,7 @@ def _refined_max(along: Any, t: FloatArray, name: str, sign: float, samples: Flo
     return sign * best
 
 
-def _refined_extremes(along: Any, t: FloatArray, q: dict[str, FloatArray]) -> dict[str, float]:
+def _refined_extremes(along: Any, t: FloatArray, q: dict[str, Any]) -> dict[str, float]:
     sig = _signals(q)
     out = {key: _refined_max(along, t, name, sign, sig[name]) for key, name, sign in _EXTREMES}
     out["torque_peak_Nm"] = max(
