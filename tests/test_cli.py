@@ -208,3 +208,21 @@ def test_version_and_help_start_without_the_numerical_stack():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "HEAVY []" in out.stdout, out.stdout[-500:]
+
+
+def test_geometry_needs_neither_the_optimizers_nor_matplotlib():
+    """`geometry` loads the model only: not scipy.optimize (half a second of start-up),
+    not the planner's feasibility module, not matplotlib."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from butterfly_robot.cli.main import main\n"
+        "assert main(['geometry', '--json']) == 0\n"
+        "heavy = [m for m in ('scipy.optimize', 'butterfly_robot.planning.feasibility',\n"
+        "    'matplotlib', 'butterfly_robot.control') if m in sys.modules]\n"
+        "print('HEAVY', heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "HEAVY []" in out.stdout, out.stdout[-500:]

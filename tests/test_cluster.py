@@ -146,3 +146,27 @@ def test_an_unreachable_scheduler_is_named(monkeypatch, dask_tasks):
     with pytest.raises(ConnectionError, match=r"tcp://127\.0\.0\.1:9"):
         with study_executor(ClusterSettings(scheduler="tcp://127.0.0.1:9")):
             pass
+
+
+def test_a_worker_without_a_compiler_gives_the_same_numbers():
+    """Workers build the compiled loop themselves; one without a compiler runs it
+    interpreted, and must not change a study's result (docs/decisions.md)."""
+    import dataclasses
+
+    from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+    from butterfly_robot.simulation.simulator import on_constraint
+
+    cfg = RobotConfig()
+    opts = loop_options(cfg.loop, realistic=True, duration=1.0, mu=0.6, seed=3)
+    stab = stabilizer_from_config(cfg, control_rate=opts.control_rate)
+    x0 = on_constraint(stab.reduced, 0.0, cfg.launch.varphi_dot)
+    x0[0] += 0.01
+    runs = [
+        simulate_closed_loop(
+            stab.robot, stab.controller, x0, dataclasses.replace(opts, compiled=compiled)
+        )
+        for compiled in (True, False)
+    ]
+    np.testing.assert_array_equal(runs[0].u, runs[1].u)
+    np.testing.assert_array_equal(runs[0].states, runs[1].states)

@@ -6,6 +6,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import pytest
 from PIL import Image
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -36,3 +37,17 @@ def test_stabilized_realistic(tmp_path):
     assert out["status"] == "completed" and out["rolled_one_way"]
     with Image.open(tmp_path / "run.gif") as im:
         assert im.n_frames > 10
+
+
+@pytest.mark.slow
+def test_hold_budget_radius_is_unmatched(capsys):
+    """With the true state fed back and only the ball radius 5 % off, the standing |I|
+    is set by the Riccati weight of I: the radius is mismatch the disturbance torque
+    cannot absorb (docs/stabilization.md). A lighter weight leaves a smaller |I|
+    (measured 0.47 against 2.05 on examples/recommended_defaults.toml)."""
+    mod = load("hold_budget")
+    cfg = mod.load_config(mod.CONFIG)
+    out = mod.radius_only(cfg, 10.0)
+    assert out[0.01][2] < 0.5 * out[1.0][2]
+    assert all(v[0] < 0.05 for v in out.values())
+    assert "true state, +5 % radius" in capsys.readouterr().out

@@ -1,33 +1,81 @@
 """Motion planning with virtual holonomic constraints: reduced dynamics, feasibility, orbits."""
 
-from butterfly_robot.planning.feasibility import (
-    Equilibrium,
-    FeasibilityReport,
-    SineInterval,
-    analyze,
-    find_equilibria,
-    minimal_launch_speed,
-    sine_admissible_interval,
-    symmetric_point_threshold,
-)
-from butterfly_robot.planning.orbit import (
-    CSV_COLUMNS,
-    NominalOrbit,
-    PhasePortrait,
-    nominal_orbit,
-    phase_portrait,
-)
-from butterfly_robot.planning.plan import Plan, plan
-from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
-from butterfly_robot.planning.vhc import (
-    VHC,
-    AtanVHC,
-    CustomVHC,
-    FourierVHC,
-    SineVHC,
-    check_one_directional,
-    vhc_from_config,
-)
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from butterfly_robot.planning.feasibility import (
+        Equilibrium,
+        FeasibilityReport,
+        SineInterval,
+        analyze,
+        find_equilibria,
+        minimal_launch_speed,
+        sine_admissible_interval,
+        symmetric_point_threshold,
+    )
+    from butterfly_robot.planning.orbit import (
+        CSV_COLUMNS,
+        NominalOrbit,
+        PhasePortrait,
+        nominal_orbit,
+        phase_portrait,
+    )
+    from butterfly_robot.planning.plan import Plan, plan
+    from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
+    from butterfly_robot.planning.vhc import (
+        VHC,
+        AtanVHC,
+        CustomVHC,
+        FourierVHC,
+        SineVHC,
+        check_one_directional,
+        vhc_from_config,
+    )
+
+# Loaded on first use (PEP 562): `config` needs only the VHCs, and `geometry` or
+# `--help` should not pay for SciPy's optimizers.
+_LAZY = {
+    "AtanVHC": "vhc",
+    "CustomVHC": "vhc",
+    "FourierVHC": "vhc",
+    "SineVHC": "vhc",
+    "VHC": "vhc",
+    "check_one_directional": "vhc",
+    "vhc_from_config": "vhc",
+    "CSV_COLUMNS": "orbit",
+    "Equilibrium": "feasibility",
+    "FeasibilityReport": "feasibility",
+    "IntegralOfMotion": "reduced",
+    "NominalOrbit": "orbit",
+    "PhasePortrait": "orbit",
+    "Plan": "plan",
+    "ReducedDynamics": "reduced",
+    "SineInterval": "feasibility",
+    "analyze": "feasibility",
+    "find_equilibria": "feasibility",
+    "minimal_launch_speed": "feasibility",
+    "nominal_orbit": "orbit",
+    "phase_portrait": "orbit",
+    "plan": "plan",
+    "sine_admissible_interval": "feasibility",
+    "symmetric_point_threshold": "feasibility",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'butterfly_robot.planning' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"butterfly_robot.planning.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "CSV_COLUMNS",

@@ -104,6 +104,8 @@ class RobustnessRun:
     transverse_error_final: tuple[float, float, float]
     mu_required: float
     verdict: str
+    #: Largest ``(|y|, |y_dot|, |I|)`` over the judged window (the verdict's basis).
+    last_period_max: tuple[float, float, float] | None = None
 
     @property
     def success(self) -> bool:
@@ -261,6 +263,7 @@ def _one_run(
         transverse_error_final=(y, y_dot, big_i),
         mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
         verdict=verdict.verdict,
+        last_period_max=verdict.last_period_max,
     )
 
 
