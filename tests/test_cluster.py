@@ -106,6 +106,7 @@ def dask_tasks():
     cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
 
 
+@pytest.mark.slow
 def test_dask_study_equals_the_local_one_with_one_and_two_workers(dask_tasks):
     spec = RobustnessSpec(
         runs=6, seed=5, duration=3.0, theta_error=0.05, mismatch=0.0, loop="continuous"
@@ -123,6 +124,7 @@ def _appender(seen: list[int]):
     return lambda done, total: seen.append(done)
 
 
+@pytest.mark.slow
 def test_dask_reruns_the_tasks_of_a_killed_worker(dask_tasks):
     import distributed
 

@@ -26,7 +26,8 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("rep") / "report"
-    assert main(["reproduce", "--quick", "--out", str(out)]) == 0
+    export = out.parent / "recommended.toml"
+    assert main(["reproduce", "--quick", "--out", str(out), "--export", str(export)]) == 0
     return out
 
 
@@ -36,7 +37,7 @@ def test_report_files(report):
     for stem in FIGURES:
         assert (report / "figures" / f"{stem}.png").is_file()
         assert (report / "figures" / f"{stem}.svg").is_file()
-    for run in ("open_loop", "stabilized", "realistic"):
+    for run in ("open_loop", "stabilized", "realistic", "recommended_realistic"):
         for ext in ("csv", "npz", "json"):
             assert (report / "runs" / f"{run}.{ext}").is_file()
     assert not list(report.parent.glob(".report.*"))  # no temporary folder left behind
@@ -75,6 +76,48 @@ def test_summary_numbers_equal_library_calls(report):
     page = (report / "index.html").read_text()
     for row in s["thesis_vs_package"]:
         assert html.escape(row["quantity"]) in page
+
+
+def test_recommended_motion_is_designed_run_and_exported(report):
+    """The report's recommended motion is the robust design's, its config is exported
+    (and copied into the report), its orbit is that config's plan, and its long run and
+    Monte-Carlo carry verdicts."""
+    from butterfly_robot.planning.robust import MismatchSet
+
+    s = json.loads((report / "summary.json").read_text())
+    rec = s["recommended"]
+    assert rec["found"] and rec["design"]["success"]
+    exported = load_config(report.parent / "recommended.toml")
+    assert exported.to_dict() == load_config(report / "recommended.toml").to_dict()
+    assert exported.to_dict() == rec["config"]
+    # The configured robot with another motion: same ball, frame and hardware.
+    base = load_config(None)
+    assert exported.params == base.params and exported.hardware == base.hardware
+    assert exported.vhc.to_config() == rec["design"]["vhc"]
+    p = plan(exported)
+    assert rec["orbit"]["friction_coefficient_required"] == pytest.approx(
+        p.orbit.friction_coefficient_required, rel=1e-9
+    )
+    # Every plant of the design's set kept the hardware margins (the design's metrics are
+    # its worst plant's), and so does the nominal orbit.
+    hw = exported.hardware
+    worst = rec["design"]["metrics"]
+    assert worst["friction"] <= hw.friction_coefficient - hw.friction_margin + 1e-6
+    assert worst["torque"] <= 0.5 * hw.torque_limit + 1e-9
+    assert p.within_hardware
+    assert rec["design"]["robust"]["ball_radius"] == MismatchSet().ball_radius
+    assert rec["realistic"]["verdict"] in (
+        "held",
+        "completed_not_held",
+        "slipped",
+        "torque_saturated",
+        "rolled_back",
+    )
+    mc = rec["robustness"]
+    assert mc["runs"] == 4 and sum(mc["verdicts"].values()) == 4
+    assert mc["spec"]["theta_error"] == 0.05 and mc["spec"]["speed_error"] == 0.1
+    page = (report / "index.html").read_text()
+    assert "recommended motion" in page and f"{exported.vhc.c:.4g}" in page
 
 
 def test_page_is_self_contained(report):

@@ -21,9 +21,27 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"reproduce {time.perf_counter() - start:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
     res = reproduce(
-        load_config(args.config), args.out, quick=args.quick, force=args.force, progress=say
+        load_config(args.config),
+        args.out,
+        quick=args.quick,
+        force=args.force,
+        export=args.export,
+        progress=say,
     )
     print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
+    rec = res.summary.get("recommended") or {}
+    if rec.get("found"):
+        held = (rec.get("robustness") or {}).get("success_rate")
+        verdict = (rec.get("realistic") or {}).get("verdict")
+        print(
+            f"recommended motion: {rec['config']['vhc']}, launch "
+            f"{rec['config']['launch']['varphi_dot']:.6g} rad/s; long realistic run {verdict}, "
+            f"Monte-Carlo held in {held:.0%} of runs"
+        )
+        if args.export:
+            print(f"wrote {args.export}")
+    else:
+        print(f"no recommended motion: {(rec.get('design') or {}).get('message')}")
     return 0
 
 
@@ -67,7 +85,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     p = sub.add_parser("reproduce", help="the main job: run the whole study, write an HTML report")
     p.add_argument("--config", metavar="FILE", help="TOML configuration (default: thesis)")
     p.add_argument("--out", metavar="DIR", default="report", help="report folder (default: report)")
-    p.add_argument("--quick", action="store_true", help="short runs (under 30 s)")
+    p.add_argument("--quick", action="store_true", help="short runs (about a minute)")
+    p.add_argument(
+        "--export",
+        metavar="FILE",
+        help="write the recommended motion as a config (a new file; also in DIR/recommended.toml)",
+    )
     p.add_argument(
         "--force",
         action="store_true",

@@ -31,9 +31,11 @@ FPS = 25
 
 
 def animation_data(
-    robot: Robot, run: SimulationResult, label: str, fps: int = FPS
+    robot: Robot, run: SimulationResult, label: str, fps: int = FPS, t_max: float | None = None
 ) -> dict[str, Any]:
-    """JSON-ready frames of ``run``: time, frame angle, ball world position and spin angle."""
+    """JSON-ready frames of ``run``: time, frame angle, ball world position and spin angle.
+
+    ``t_max`` (s) ends the animation early (a long run would make a large page)."""
     d = robot.dynamics
     xi = d.to_internal(run.states)
     rho = robot.geometry.ball_centre(xi[:, 1])
@@ -42,7 +44,8 @@ def animation_data(
     by = s * rho[:, 0] + c * rho[:, 1]
     spin = d.ball_spin(run.states)
     spin_angle = np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(run.t))])
-    t_frames = np.arange(0.0, run.t[-1] + 1e-12, 1.0 / fps)
+    t_end = float(run.t[-1]) if t_max is None else min(float(run.t[-1]), t_max)
+    t_frames = np.arange(0.0, t_end + 1e-12, 1.0 / fps)
     contour = robot.geometry.contour(np.linspace(0, 2 * np.pi, 181))
 
     def at(y: FloatArray) -> list[float]:

@@ -22,13 +22,16 @@ import numpy as np
 
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
-from butterfly_robot.config import RobotConfig
+from butterfly_robot.config import RobotConfig, save_config
 from butterfly_robot.io import atomic_write_json, atomic_write_text, to_jsonable, write_folder
 from butterfly_robot.report.animation import animation_data, player_html
 from butterfly_robot.report.figures import FIGURES
 from butterfly_robot.report.study import Study, run_study
 
 __all__ = ["ReproduceResult", "reproduce", "summary_of"]
+
+#: Seconds of the recommended motion's realistic run in the report's animation.
+ANIMATION_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -77,10 +80,85 @@ def summary_of(study: Study) -> dict[str, Any]:
         "stabilized": _run_summary(study.stabilized),
         "realistic": _run_summary(study.realistic),
         "robustness": study.robustness.summary() if study.robustness is not None else None,
+        "recommended": _recommended_summary(study),
         "timings_s": study.timings,
     }
     out["thesis_vs_package"] = _thesis_table(study, out)
     return to_jsonable(out)
+
+
+def _recommended_summary(study: Study) -> dict[str, Any] | None:
+    rec = study.recommended
+    if rec is None:
+        return None
+    out: dict[str, Any] = {"design": rec.design.to_dict(), "found": rec.found}
+    if rec.config is not None:
+        out["config"] = rec.config.to_dict()
+        out["orbit"] = study.recommended_orbit.summary() if study.recommended_orbit else None
+        stab = study.recommended_stabilizer
+        out["stabilize"] = stab.design.summary() if stab is not None else None
+        out["realistic"] = _run_summary(study.recommended_realistic)
+        rob = study.recommended_robustness
+        out["robustness"] = rob.summary() if rob is not None else None
+    return out
+
+
+def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """Rows ``(quantity, configured motion, recommended motion)`` of the report."""
+    rec = s.get("recommended") or {}
+    rc = rec.get("config") or {}
+
+    def motion(cfg: dict[str, Any]) -> str:
+        v = cfg.get("vhc") or {}
+        params = ", ".join(f"{k} = {val:.4g}" for k, val in v.items() if isinstance(val, float))
+        return f"{v.get('family', 'n/a')} ({params})" if v else "n/a"
+
+    def launch(cfg: dict[str, Any]) -> Any:
+        return (cfg.get("launch") or {}).get("varphi_dot")
+
+    def held(r: dict[str, Any] | None) -> str:
+        if not r:
+            return "n/a"
+        spec = r["spec"]
+        verdicts = ", ".join(f"{k} {v}" for k, v in r["verdicts"].items())
+        return (
+            f"{r['success_rate']:.0%} of {r['runs']} runs of {spec['duration']:g} s held "
+            f"(|y0| <= {spec['theta_error']:g} rad, ±{spec['speed_error']:.0%} speed, "
+            f"±{spec['mismatch']:.0%} mismatch): {verdicts}"
+        )
+
+    def long_run(r: dict[str, Any] | None) -> str:
+        if not r:
+            return "n/a"
+        m = r.get("last_period_max_abs") or {}
+        errs = ", ".join(f"{k} {v:.3g}" for k, v in m.items())
+        return f"{r.get('t_end_s', 0):g} s: {r.get('verdict')} (last period max: {errs})"
+
+    o, ro = s.get("orbit") or {}, rec.get("orbit") or {}
+    st, rst = s.get("stabilize") or {}, rec.get("stabilize") or {}
+    return [
+        ("VHC", motion(s["config"]), motion(rc)),
+        ("launch speed (rad/s)", launch(s["config"]), launch(rc)),
+        (
+            "friction coefficient needed (nominal orbit)",
+            o.get("friction_coefficient_required"),
+            ro.get("friction_coefficient_required"),
+        ),
+        ("peak feed-forward torque (N m)", o.get("torque_peak_Nm"), ro.get("torque_peak_Nm")),
+        (
+            "slowest ball speed (rad/s)",
+            o.get("varphi_dot_min_rad_s"),
+            ro.get("varphi_dot_min_rad_s"),
+        ),
+        (
+            "largest Floquet multiplier (configured: continuous design; recommended: the "
+            "design for the torque held at the control rate, the loop that runs)",
+            st.get("floquet_abs_max"),
+            rst.get("floquet_abs_max"),
+        ),
+        ("long realistic run", long_run(s.get("realistic")), long_run(rec.get("realistic"))),
+        ("realistic Monte-Carlo", held(s.get("robustness")), held(rec.get("robustness"))),
+    ]
 
 
 def _thesis_table(study: Study, s: dict[str, Any]) -> list[dict[str, Any]]:
@@ -194,6 +272,20 @@ def _key_numbers(s: dict[str, Any]) -> list[tuple[str, Any]]:
     return rows
 
 
+def _recommended_note(summary: dict[str, Any]) -> str:
+    rec = summary.get("recommended") or {}
+    design = rec.get("design") or {}
+    if not rec.get("found"):
+        return (
+            "<p><strong>No recommended motion:</strong> "
+            f"{html.escape(str(design.get('message', 'the design did not run')))}</p>"
+        )
+    note = ""
+    if not design.get("converged", True):
+        note = " The design stopped on its evaluation budget (quick mode), not its tolerance."
+    return f"<p>{html.escape(str(design.get('message', '')))}.{html.escape(note)}</p>"
+
+
 def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str, Any]]) -> str:
     parts = [
         "<!doctype html><html lang='en'><head><meta charset='utf-8'>",
@@ -206,8 +298,23 @@ def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str,
         "<h2>Animation</h2><p>The frame turns by theta. The ball rolls on it; the line on the ball shows its spin, "
         "and the red curve traces its centre. Choose a run, then press play or drag the slider.</p>",
         player_html(anim),
-        "<h2>Key numbers</h2><table><tr><th>quantity</th><th>value</th></tr>",
+        "<h2>The configured motion and the recommended one</h2>",
+        "<p>The configured motion is the one of the config (the thesis' by default). The "
+        "recommended one is the robust design for this robot: the motion whose worst plant "
+        "of a ±5 % mismatch set keeps the margins of the config's <code>[hardware]</code> "
+        "table (<code>butterfly-robot design-vhc --robust</code>), stabilized for the torque "
+        "held at the control rate. <code>reproduce --export FILE</code> writes it as a "
+        "config. A run is <em>held</em> when, over its last period, the transverse error "
+        "stays within the <code>[hold]</code> tolerances.</p>",
+        _recommended_note(summary),
+        "<table><tr><th>quantity</th><th>configured motion</th><th>recommended motion</th></tr>",
     ]
+    parts += [
+        f"<tr><td>{html.escape(k)}</td><td>{_fmt(a)}</td><td>{_fmt(b)}</td></tr>"
+        for k, a, b in _side_by_side(summary)
+    ]
+    parts.append("</table>")
+    parts.append("<h2>Key numbers</h2><table><tr><th>quantity</th><th>value</th></tr>")
     parts += [
         f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in _key_numbers(summary)
     ]
@@ -240,9 +347,14 @@ def reproduce(
     *,
     quick: bool = False,
     force: bool = False,
+    export: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> ReproduceResult:
     """Run the study for ``config`` and write the report folder ``out``.
+
+    ``export`` names a new file for the recommended motion's config (TOML); it must
+    not exist (checked before the study). The report folder holds a copy,
+    ``recommended.toml``.
 
     Raises
     ------
@@ -250,10 +362,12 @@ def reproduce(
         ``out`` cannot be written or replaced (see :func:`butterfly_robot.io.write_folder`);
         checked before the study and again when the report is swapped in.
     """
-    from butterfly_robot.io import prepare_output_dir
+    from butterfly_robot.io import check_new_file, prepare_output_dir
 
     out = Path(out)
     prepare_output_dir(out, force=force)
+    if export is not None:
+        check_new_file(export, "--export")
     start = time.perf_counter()
 
     def say(msg: str) -> None:
@@ -272,6 +386,18 @@ def reproduce(
         ):
             if run is not None:
                 anim.append(animation_data(robot, run, label))
+    rec_stab = study.recommended_stabilizer
+    if rec_stab is not None and study.recommended_realistic is not None:
+        # The recommended motion first: it is the one a lab would run.
+        anim.insert(
+            0,
+            animation_data(
+                rec_stab.robot,
+                study.recommended_realistic,
+                "recommended motion, realistic loop",
+                t_max=ANIMATION_S,
+            ),
+        )
 
     def write(folder: Path) -> None:
         figdir = folder / "figures"
@@ -292,14 +418,21 @@ def reproduce(
             ("open_loop", study.open_loop),
             ("stabilized", study.stabilized),
             ("realistic", study.realistic),
+            ("recommended_realistic", study.recommended_realistic),
         ):
             if run is not None:
                 run.save(runs, name)
+        rec = study.recommended
+        if rec is not None and rec.config is not None:
+            save_config(rec.config, folder / "recommended.toml")
         if study.orbit is not None:
             study.orbit.to_csv(folder / "orbit.csv")
         atomic_write_json(folder / "summary.json", summary)
         atomic_write_text(folder / "index.html", _page(summary, embedded, anim))
 
     write_folder(out, write, force=force)
+    rec = study.recommended
+    if export is not None and rec is not None and rec.config is not None:
+        save_config(rec.config, export)
     wall = time.perf_counter() - start
     return ReproduceResult(out, summary, wall)

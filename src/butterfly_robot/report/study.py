@@ -5,6 +5,10 @@ large ball; the ``phi = varphi`` assumption; dynamics validation (circle vs gene
 model, energy with the exact and with the thesis' Coriolis matrix); VHC feasibility
 and the admissible ``c``; the nominal orbit and phase portrait; the open-loop
 feed-forward run; the stabilized runs (ideal and realistic); a robustness sample.
+Then the motion the package recommends for this robot (``planning.recommend``: the
+robust design under the config's ``[hardware]`` margins), stabilized for the held
+torque, run for 600 s in the realistic loop and in a 200-run realistic Monte-Carlo
+(|y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch).
 """
 
 from __future__ import annotations
@@ -40,7 +44,13 @@ from butterfly_robot.planning import (
     analyze,
     nominal_orbit,
     phase_portrait,
+    plan,
     sine_admissible_interval,
+)
+from butterfly_robot.planning.recommend import (
+    RECOMMEND_DEFAULTS,
+    RecommendedMotion,
+    recommend_motion,
 )
 from butterfly_robot.planning.vhc import SineVHC
 from butterfly_robot.simulation import (
@@ -70,7 +80,19 @@ STEPS = (
     "stabilized",
     "realistic",
     "robustness",
+    "recommended_design",
+    "recommended_realistic",
+    "recommended_robustness",
 )
+#: The recommended motion's realistic run and Monte-Carlo (full mode, quick mode).
+RECOMMENDED_RUN_S = (600.0, 5.0)
+RECOMMENDED_RUNS = (200, 4)
+RECOMMENDED_RUN_DURATION_S = (20.0, 2.0)
+#: The Monte-Carlo spread of the recommended motion (as the hold-the-orbit issue asks).
+RECOMMENDED_THETA_ERROR = 0.05
+RECOMMENDED_SPEED_ERROR = 0.1
+#: Design budget in quick mode (COBYLA iterations per start; not converged, flagged).
+QUICK_DESIGN_EVALUATIONS = 15
 
 #: Ball radii (m) of the "small" and "large" ball of the geometry study (thesis Fig. 3.9-3.17).
 SMALL_BALL_R = 2e-3
@@ -117,6 +139,13 @@ class Study:
     realistic: SimulationResult | None
     robustness: RobustnessResult | None
     timings: dict[str, float] = field(default_factory=dict)
+    #: The motion the package recommends for this robot (``planning.recommend``), its
+    #: held-torque stabilizer, its long realistic run and its Monte-Carlo.
+    recommended: RecommendedMotion | None = None
+    recommended_orbit: NominalOrbit | None = None
+    recommended_stabilizer: Stabilizer | None = None
+    recommended_realistic: SimulationResult | None = None
+    recommended_robustness: RobustnessResult | None = None
 
 
 def _shape_curves(shape: Any, phi: FloatArray) -> ShapeCurves:
@@ -273,6 +302,55 @@ def run_study(
     if stab is not None:
         spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
         robust = run_robustness(config, spec)
+    mode = 1 if quick else 0
+    step("recommended_design")
+    rec = recommend_motion(
+        config,
+        samples=0 if quick else RECOMMEND_DEFAULTS["samples"],
+        max_evaluations=QUICK_DESIGN_EVALUATIONS
+        if quick
+        else RECOMMEND_DEFAULTS["max_evaluations"],
+    )
+    rec_stab = rec_realistic = rec_orbit = None
+    rec_robust = None
+    if rec.config is not None:
+        rec_orbit = plan(rec.config).orbit
+    step("recommended_realistic")
+    if rec.config is not None:
+        rc = rec.config
+        rec_opts = loop_options(
+            rc.loop,
+            realistic=True,
+            duration=RECOMMENDED_RUN_S[mode],
+            mu=rc.hardware.friction_coefficient,
+            sample_dt=0.02,
+        )
+        rec_stab = stabilizer_from_config(rc, control_rate=rec_opts.control_rate)
+        x0r = on_constraint(rec_stab.reduced, rc.launch.varphi, rc.launch.varphi_dot)
+        rec_realistic = simulate_closed_loop(rec_stab.robot, rec_stab.controller, x0r, rec_opts)
+        rec_realistic = with_verdict(
+            rec_realistic,
+            judge(
+                rec_realistic,
+                rec_stab.reduced,
+                (rc.launch.varphi, rc.launch.varphi_dot),
+                rc.hold,
+                torque_limit=rec_opts.torque_limit,
+            ),
+        )
+    step("recommended_robustness")
+    if rec.config is not None:
+        rec_robust = run_robustness(
+            rec.config,
+            RobustnessSpec(
+                runs=RECOMMENDED_RUNS[mode],
+                seed=0,
+                duration=RECOMMENDED_RUN_DURATION_S[mode],
+                theta_error=RECOMMENDED_THETA_ERROR,
+                speed_error=RECOMMENDED_SPEED_ERROR,
+                mu=rec.config.hardware.friction_coefficient,
+            ),
+        )
     step(None)
     # Every run carries its verdict (held, rolled_back, ...) into the summary and files.
     launch = (config.launch.varphi, config.launch.varphi_dot)
@@ -309,4 +387,9 @@ def run_study(
         realistic=realistic,
         robustness=robust,
         timings=timings,
+        recommended=rec,
+        recommended_orbit=rec_orbit,
+        recommended_stabilizer=rec_stab,
+        recommended_realistic=rec_realistic,
+        recommended_robustness=rec_robust,
     )

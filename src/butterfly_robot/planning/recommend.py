@@ -1,0 +1,106 @@
+"""The recommended motion for a robot: the robust design under its hardware margins.
+
+:func:`recommend_motion` is ``butterfly-robot design-vhc --robust`` with its defaults,
+as a function: the VHC family and the launch speed that keep every plant of a
+mismatch set (nominal, the 16 corners of +-``mismatch`` in ball mass, ball radius,
+ball inertia and frame inertia, and ``samples`` random plants) within the config's
+``[hardware]`` table: friction need <= ``friction_coefficient - friction_margin``,
+``|u| <= torque_fraction * torque_limit``, ``varphi_dot >= 1 rad/s`` on the orbit,
+least friction need on the worst plant (:func:`~butterfly_robot.planning.design.design_vhc`).
+``reproduce`` runs it and then stabilizes, simulates and Monte-Carlos the result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from butterfly_robot.config import LaunchState, RobotConfig
+from butterfly_robot.planning.design import DesignConstraints, DesignResult, design_vhc
+from butterfly_robot.planning.robust import MismatchSet
+
+__all__ = ["RECOMMEND_DEFAULTS", "RecommendedMotion", "recommend_motion"]
+
+#: The defaults of ``design-vhc --robust`` that :func:`recommend_motion` shares.
+RECOMMEND_DEFAULTS: dict[str, Any] = {
+    "family": "sine",
+    "objective": "friction",
+    "mismatch": 0.05,
+    "samples": 4,
+    "launch_error": 0.0,
+    "torque_fraction": 0.5,
+    "max_evaluations": 300,
+}
+
+
+@dataclass(frozen=True)
+class RecommendedMotion:
+    """The design and, if it found one, the config that runs it.
+
+    Attributes
+    ----------
+    design : DesignResult
+        The robust design (its metrics are those of the worst plant).
+    config : RobotConfig or None
+        The input config with the found VHC and launch (``varphi = 0``); ``None`` when
+        no design keeps the margins (``design.message`` names the violated ones).
+    """
+
+    design: DesignResult
+    config: RobotConfig | None
+
+    @property
+    def found(self) -> bool:
+        return self.config is not None
+
+
+def recommend_motion(
+    config: RobotConfig,
+    *,
+    family: str = RECOMMEND_DEFAULTS["family"],
+    objective: str = RECOMMEND_DEFAULTS["objective"],
+    mismatch: float = RECOMMEND_DEFAULTS["mismatch"],
+    samples: int = RECOMMEND_DEFAULTS["samples"],
+    launch_error: float = RECOMMEND_DEFAULTS["launch_error"],
+    torque_fraction: float = RECOMMEND_DEFAULTS["torque_fraction"],
+    max_evaluations: int = RECOMMEND_DEFAULTS["max_evaluations"],
+    progress: Callable[[int], None] | None = None,
+) -> RecommendedMotion:
+    """Design the motion the package recommends for ``config``'s robot (module doc).
+
+    Parameters
+    ----------
+    mismatch : float
+        Relative error of each of the four parameters in the mismatch set (0.05: +-5 %).
+    torque_fraction : float
+        ``|u|`` on every plant's orbit at most this fraction of
+        ``config.hardware.torque_limit``: the rest is left to the feedback.
+    max_evaluations : int
+        COBYLA iterations per start; a design that stops on it is ``converged=False``.
+    """
+    if not 0.0 < torque_fraction <= 1.0:
+        raise ValueError(f"`torque_fraction` must be in (0, 1], got {torque_fraction!r}")
+    from butterfly_robot.model.robot import Robot
+
+    hw = config.hardware
+    robust = MismatchSet(
+        mismatch, mismatch, mismatch, mismatch, samples=samples, launch_error=launch_error
+    )
+    cons = DesignConstraints(
+        mu_max=hw.friction_coefficient - hw.friction_margin,
+        torque_limit=hw.torque_limit * torque_fraction,
+    )
+    res = design_vhc(
+        Robot(config.params).dynamics,
+        family,
+        objective,
+        cons,
+        max_evaluations=max_evaluations,
+        robust=robust,
+        progress=progress,
+    )
+    found = None
+    if res.success and res.vhc is not None:
+        found = replace(config, vhc=res.vhc, launch=LaunchState(0.0, res.launch_speed))
+    return RecommendedMotion(res, found)
