@@ -8,8 +8,9 @@ Public API (see ``docs/naming.md`` for the symbols)::
     robot.dynamics.mass_matrix([theta, varphi, theta_dot, varphi_dot])
 """
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from butterfly_robot._lazy import lazy_attributes
 from butterfly_robot._version import __version__
 from butterfly_robot.errors import (
     ButterflyError,
@@ -60,15 +61,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'butterfly_robot' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(f"butterfly_robot.{module}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_attributes("butterfly_robot", _LAZY, globals())
 
 
 def __dir__() -> list[str]:

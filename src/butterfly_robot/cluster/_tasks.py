@@ -13,15 +13,6 @@ from typing import Any
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._interrupt import ignore_in_worker
 
-__all__ = [
-    "ClusterSettings",
-    "LostTask",
-    "TaskOutcome",
-    "local_pool",
-    "run_tasks",
-    "study_executor",
-]
-
 #: How often one task is submitted before it is reported lost (its worker died each time).
 MAX_ATTEMPTS = 3
 #: Seconds to wait for a Dask scheduler to answer before giving up.

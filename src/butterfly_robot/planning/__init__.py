@@ -1,6 +1,8 @@
 """Motion planning with virtual holonomic constraints: reduced dynamics, feasibility, orbits."""
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from butterfly_robot._lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from butterfly_robot.planning.feasibility import (
@@ -62,15 +64,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'butterfly_robot.planning' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(f"butterfly_robot.planning.{module}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_attributes("butterfly_robot.planning", _LAZY, globals())
 
 
 def __dir__() -> list[str]:

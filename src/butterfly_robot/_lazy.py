@@ -1,0 +1,24 @@
+"""Public names that load on first use (PEP 562), for the package ``__init__`` files."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+
+def lazy_attributes(
+    package: str, names: dict[str, str], namespace: dict[str, Any]
+) -> Callable[[str], Any]:
+    """A module ``__getattr__``: ``names`` maps a public name to its submodule of
+    ``package``; the first access imports it and keeps the value in ``namespace``."""
+
+    def __getattr__(name: str) -> Any:
+        module = names.get(name)
+        if module is None:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(f"{package}.{module}"), name)
+        namespace[name] = value
+        return value
+
+    return __getattr__
