@@ -7,7 +7,8 @@ of examples/recommended_defaults.toml, with one imperfection at a time taken out
 
 * ``full``: everything, +-5 % mismatch of ball mass, frame inertia and ball radius;
 * ``no mismatch``: the plant is the model (camera noise, delay, encoder, friction stay);
-* ``no camera noise``: the mismatch stays, the camera is exact.
+* ``no camera noise``: the mismatch stays, the camera is exact;
+* ``q_I = 0.1``: everything, with a lighter Riccati weight on I.
 
 For each it prints the verdicts and the 50th/90th percentiles of the largest |y|,
 |y_dot| and |I| over each run's last period, next to the tolerances. Then it takes
@@ -41,12 +42,13 @@ def _with(cfg: RobotConfig, section: str, **values: object) -> RobotConfig:
 
 
 def study(cfg: RobotConfig, runs: int, duration: float) -> dict[str, dict[str, int]]:
-    """The three studies; prints one line each."""
+    """The four studies; prints one line each."""
     spec = RobustnessSpec(runs=runs, seed=0, duration=duration, theta_error=0.05, speed_error=0.1)
     cases = {
         "full": (cfg, spec),
         "no mismatch": (cfg, dataclasses.replace(spec, mismatch=0.0)),
         "no camera noise": (_with(cfg, "loop", camera_noise_m=0.0), spec),
+        "q_I = 0.1": (_with(cfg, "control", q=[cfg.control.q[0], cfg.control.q[1], 0.1]), spec),
     }
     out = {}
     for name, (c, s) in cases.items():
