@@ -150,6 +150,7 @@ def test_an_unreachable_scheduler_is_named(monkeypatch, dask_tasks):
             pass
 
 
+@pytest.mark.slow
 def test_a_worker_without_a_compiler_gives_the_same_numbers():
     """Workers build the compiled loop themselves; one without a compiler runs it
     interpreted, and must not change a study's result (docs/decisions.md)."""

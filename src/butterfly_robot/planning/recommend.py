@@ -65,6 +65,7 @@ def recommend_motion(
     launch_error: float = RECOMMEND_DEFAULTS["launch_error"],
     torque_fraction: float = RECOMMEND_DEFAULTS["torque_fraction"],
     max_evaluations: int = RECOMMEND_DEFAULTS["max_evaluations"],
+    starts: list[Any] | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> RecommendedMotion:
     """Design the motion the package recommends for ``config``'s robot (module doc).
@@ -78,6 +79,8 @@ def recommend_motion(
         ``config.hardware.torque_limit``: the rest is left to the feedback.
     max_evaluations : int
         COBYLA iterations per start; a design that stops on it is ``converged=False``.
+    starts : list of ndarray, optional
+        Start points of the family's coefficients (default: ``design_vhc``'s scan).
     """
     if not 0.0 < torque_fraction <= 1.0:
         raise ValueError(f"`torque_fraction` must be in (0, 1], got {torque_fraction!r}")
@@ -97,6 +100,7 @@ def recommend_motion(
         objective,
         cons,
         max_evaluations=max_evaluations,
+        starts=starts,
         robust=robust,
         progress=progress,
     )

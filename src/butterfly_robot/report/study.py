@@ -91,8 +91,10 @@ RECOMMENDED_RUN_DURATION_S = (20.0, 2.0)
 #: The Monte-Carlo spread of the recommended motion (as the hold-the-orbit issue asks).
 RECOMMENDED_THETA_ERROR = 0.05
 RECOMMENDED_SPEED_ERROR = 0.1
-#: Design budget in quick mode (COBYLA iterations per start; not converged, flagged).
-QUICK_DESIGN_EVALUATIONS = 15
+#: Design budget in quick mode: COBYLA iterations per start, from one start of the sine
+#: family (the design is then reported not converged).
+QUICK_DESIGN_EVALUATIONS = 10
+QUICK_DESIGN_START = 0.3
 
 #: Ball radii (m) of the "small" and "large" ball of the geometry study (thesis Fig. 3.9-3.17).
 SMALL_BALL_R = 2e-3
