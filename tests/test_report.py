@@ -195,3 +195,15 @@ def test_report_in_a_real_browser(report, tmp_path):
         browser.close()
     assert errors == [], errors
     assert np.isfinite(secs)
+
+
+def test_reproduce_refuses_an_existing_export_before_the_study(tmp_path, capsys):
+    """--export never overwrites: a file of the user's is refused before any work, and
+    neither it nor a report folder is touched."""
+    mine = tmp_path / "mine.toml"
+    mine.write_text("# my notes\n")
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--quick", "--out", str(out), "--export", str(mine)]) == 2
+    assert mine.read_text() == "# my notes\n"
+    assert not out.exists()
+    assert "does not overwrite" in capsys.readouterr().err
