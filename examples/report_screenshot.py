@@ -1,12 +1,13 @@
 """The README's first picture: the report's animation of the recommended motion.
 
     butterfly-robot reproduce --out report
-    python examples/report_screenshot.py report docs/images/report_animation.png --time 12
+    butterfly-robot animate --run report/runs/recommended_realistic.json --out rec.html
+    python examples/report_screenshot.py rec.html docs/images/report_animation.png --time 12
 
-Opens ``report/index.html`` in Debian's Chromium through Playwright (the test extra
-has it), picks the first run of the player (the recommended motion's realistic run),
-moves the slider to ``--time`` seconds, and saves the player as a PNG. The output must
-be a new file.
+Opens a report folder's ``index.html``, or the page of ``animate``, in Debian's
+Chromium through Playwright (the test extra has it), picks the first run of the player
+(in a report, the recommended motion's realistic run), moves the slider to ``--time``
+seconds, and saves the player as a PNG. The output must be a new file.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ def main(report: Path, out: Path, time_s: float = 12.0) -> Path:
             args=["--no-sandbox", "--disable-gpu", "--no-first-run"],
         )
         page = browser.new_page()
-        page.goto((report / "index.html").resolve().as_uri())
+        html = report / "index.html" if report.is_dir() else report
+        page.goto(html.resolve().as_uri())
         page.wait_for_load_state("load")
         page.select_option("#run", index=0)
         # The slider counts frames; the time label says where it is.

@@ -54,6 +54,8 @@ def animation_data(
     return {
         "label": label,
         "status": run.status,
+        # The verdict says more than the status (a completed run may not hold the orbit).
+        "verdict": (run.metadata.get("verdict") or {}).get("verdict"),
         "message": run.message,
         "t": [round(float(v), 4) for v in t_frames],
         "theta": at(run.theta),
@@ -75,7 +77,7 @@ PLAYER_JS = r"""
   const slider = document.getElementById('slider');
   const tlabel = document.getElementById('time');
   const select = document.getElementById('run');
-  runs.forEach((r, i) => { const o = document.createElement('option'); o.value = i; o.textContent = r.label + ' (' + r.status + ')'; select.appendChild(o); });
+  runs.forEach((r, i) => { const o = document.createElement('option'); o.value = i; o.textContent = r.label + ' (' + (r.verdict || r.status) + ')'; select.appendChild(o); });
   let run = runs[0], k = 0, playing = false, last = null;
   function scale() { let m = 0; run.contour.forEach(p => { m = Math.max(m, Math.hypot(p[0], p[1])); }); return 0.42 * Math.min(canvas.width, canvas.height) / (m + 2 * run.ball_radius); }
   function draw() {
