@@ -306,13 +306,15 @@ def run_study(
         robust = run_robustness(config, spec)
     mode = 1 if quick else 0
     step("recommended_design")
-    rec = recommend_motion(
-        config,
-        samples=0 if quick else RECOMMEND_DEFAULTS["samples"],
-        max_evaluations=QUICK_DESIGN_EVALUATIONS
-        if quick
-        else RECOMMEND_DEFAULTS["max_evaluations"],
-    )
+    if quick:
+        starts = (
+            [np.array([QUICK_DESIGN_START])] if RECOMMEND_DEFAULTS["family"] == "sine" else None
+        )
+        rec = recommend_motion(
+            config, samples=0, max_evaluations=QUICK_DESIGN_EVALUATIONS, starts=starts
+        )
+    else:
+        rec = recommend_motion(config)
     rec_stab = rec_realistic = rec_orbit = None
     rec_robust = None
     if rec.config is not None:
