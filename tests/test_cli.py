@@ -189,40 +189,45 @@ def test_simulate_routes_are_recorded_and_agree(tmp_path):
     np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-11)
 
 
-def test_version_and_help_start_without_the_numerical_stack():
-    """`--version` and `--help` import neither NumPy, SciPy nor CasADi (they cost most of
-    a command's start-up); measured as modules loaded, not as wall time."""
+def _loaded_after(commands: str, modules: tuple[str, ...]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has loaded after running ``commands``
+    (``main`` is the CLI's entry point); measured as modules, not as wall time."""
+    import ast
     import subprocess
     import sys
 
     code = (
         "import sys\n"
         "from butterfly_robot.cli.main import main\n"
+        f"{commands}\n"
+        f"print('LOADED', [m for m in {modules!r} if m in sys.modules])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("LOADED")]
+    assert line, out.stdout[-500:]
+    return ast.literal_eval(line[-1].removeprefix("LOADED "))
+
+
+def test_version_and_help_start_without_the_numerical_stack():
+    """`--version` and `--help` import neither NumPy, SciPy nor CasADi (they cost most of
+    a command's start-up)."""
+    commands = (
         "for argv in (['--version'], ['--help']):\n"
         "    try:\n"
         "        main(argv)\n"
         "    except SystemExit:\n"
-        "        pass\n"
-        "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'matplotlib') if m in sys.modules]\n"
-        "print('HEAVY', heavy)\n"
+        "        pass"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "HEAVY []" in out.stdout, out.stdout[-500:]
+    assert _loaded_after(commands, ("numpy", "scipy", "casadi", "matplotlib")) == []
 
 
 def test_geometry_needs_neither_the_optimizers_nor_matplotlib():
     """`geometry` loads the model only: not scipy.optimize (half a second of start-up),
     not the planner's feasibility module, not matplotlib."""
-    import subprocess
-    import sys
-
-    code = (
-        "import sys\n"
-        "from butterfly_robot.cli.main import main\n"
-        "assert main(['geometry', '--json']) == 0\n"
-        "heavy = [m for m in ('scipy.optimize', 'butterfly_robot.planning.feasibility',\n"
-        "    'matplotlib', 'butterfly_robot.control') if m in sys.modules]\n"
-        "print('HEAVY', heavy)\n"
+    heavy = (
+        "scipy.optimize",
+        "butterfly_robot.planning.feasibility",
+        "matplotlib",
+        "butterfly_robot.control",
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "HEAVY []" in out.stdout, out.stdout[-500:]
+    assert _loaded_after("assert main(['geometry', '--json']) == 0", heavy) == []
