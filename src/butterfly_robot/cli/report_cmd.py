@@ -8,6 +8,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from butterfly_robot.cli._cluster import add_cluster_arguments
+
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import time
@@ -20,14 +22,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(f"reproduce {time.perf_counter() - start:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    res = reproduce(
-        load_config(args.config),
-        args.out,
-        quick=args.quick,
-        force=args.force,
-        export=args.export,
-        progress=say,
-    )
+    from butterfly_robot.cluster import ClusterSettings, study_executor
+
+    cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers)
+    with study_executor(cluster) as executor:
+        res = reproduce(
+            load_config(args.config),
+            args.out,
+            quick=args.quick,
+            force=args.force,
+            export=args.export,
+            progress=say,
+            executor=executor,
+        )
     print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
     rec = res.summary.get("recommended") or {}
     if rec.get("found"):
@@ -91,6 +98,7 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         metavar="FILE",
         help="write the recommended motion as a config (a new file; also in DIR/recommended.toml)",
     )
+    add_cluster_arguments(p)
     p.add_argument(
         "--force",
         action="store_true",

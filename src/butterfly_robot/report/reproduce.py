@@ -13,6 +13,7 @@ import html
 import io
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -349,12 +350,14 @@ def reproduce(
     force: bool = False,
     export: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    executor: Executor | None = None,
 ) -> ReproduceResult:
     """Run the study for ``config`` and write the report folder ``out``.
 
     ``export`` names a new file for the recommended motion's config (TOML); it must
     not exist (checked before the study). The report folder holds a copy,
-    ``recommended.toml``.
+    ``recommended.toml``. ``executor`` runs the Monte-Carlos (a Dask cluster through
+    :func:`butterfly_robot.cluster.study_executor`; default a local process pool).
 
     Raises
     ------
@@ -374,7 +377,9 @@ def reproduce(
         if progress is not None:
             progress(msg)
 
-    study = run_study(config, quick=quick, progress=lambda n, i, k: say(f"[{i}/{k}] {n}"))
+    study = run_study(
+        config, quick=quick, progress=lambda n, i, k: say(f"[{i}/{k}] {n}"), executor=executor
+    )
     summary = summary_of(study)
     anim = []
     robot = study.stabilizer.robot if study.stabilizer is not None else None

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -217,8 +218,13 @@ def run_study(
     *,
     quick: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Study:
-    """Run every step of the study for ``config``; ``quick`` shortens the runs."""
+    """Run every step of the study for ``config``; ``quick`` shortens the runs.
+
+    ``executor`` runs the Monte-Carlos (default: a local process pool; see
+    :func:`butterfly_robot.cluster.study_executor`); the result does not depend on it.
+    """
     timings: dict[str, float] = {}
     current: list[tuple[str, float]] = []
 
@@ -303,7 +309,7 @@ def run_study(
     step("robustness")
     if stab is not None:
         spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
-        robust = run_robustness(config, spec)
+        robust = run_robustness(config, spec, executor=executor)
     mode = 1 if quick else 0
     step("recommended_design")
     if quick:
@@ -354,6 +360,7 @@ def run_study(
                 speed_error=RECOMMENDED_SPEED_ERROR,
                 mu=rec.config.hardware.friction_coefficient,
             ),
+            executor=executor,
         )
     step(None)
     # Every run carries its verdict (held, rolled_back, ...) into the summary and files.
