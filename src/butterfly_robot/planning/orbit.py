@@ -8,8 +8,8 @@ forces of the full model are evaluated.
 
 The extremes of the summary (peak torque, friction need, smallest ``F_n``, speed
 range) are not the largest samples: each candidate peak of the samples is refined on
-the integrator's dense solution by a bounded scalar search (:data:`PEAK_XTOL` in time),
-so they do not depend on ``points``. The samples miss a peak by ``O(h^2)``: 1.2e-3 of
+the integrator's dense solution by a zoom of a few vectorized rounds, so they do not
+depend on ``points``. The samples miss a peak by ``O(h^2)``: 1.2e-3 of
 the friction need on the defaults at 501 points.
 """
 
@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
-from scipy.optimize import minimize_scalar
 
 from butterfly_robot._checks import integer
 from butterfly_robot._version import __version__
@@ -53,9 +52,10 @@ CSV_COLUMNS = (
 ORBIT_RTOL = 1e-12
 #: Longest time searched for one period (s) before giving up.
 MAX_PERIOD_S = 600.0
-#: Time resolution of the refined extremes, as a fraction of the period: a smooth peak
-#: is then located to O(PEAK_XTOL^2) relative in value.
-PEAK_XTOL = 1e-9
+#: Points per bracket and rounds of the zoom that refines each peak (see
+#: ``_refined_extremes``): the last points are 1/512 of a sample spacing apart.
+ZOOM_POINTS = 17
+ZOOM_ROUNDS = 4
 #: Local maxima of the samples within this fraction of the signal's range below the
 #: largest one are refined too (another peak may be the true maximum).
 PEAK_CANDIDATES = 1e-2
@@ -185,8 +185,10 @@ def _reduced_solution(
     phi_end = float(geo.phi_from_varphi(varphi0 + direction * reduced.period))
     p = reduced.parameter_values
 
+    f_rhs = reduced.fast("reduced_rhs")
+
     def rhs(t: float, y: FloatArray) -> FloatArray:
-        return np.asarray(reduced.f_reduced_rhs(y[0], y[1], p)).ravel()
+        return f_rhs(y[0], y[1], p)
 
     def done(t: float, y: FloatArray) -> float:
         return y[0] - phi_end
@@ -302,45 +304,78 @@ def _signals(q: dict[str, Any]) -> dict[str, FloatArray]:
     return out
 
 
-def _refined_max(along: Any, t: FloatArray, name: str, sign: float, samples: FloatArray) -> float:
-    """Largest ``sign * signal`` over the period, refined around each candidate sample."""
-    period = float(t[-1])
-    z = sign * samples[:-1]  # the last sample is the first phase again
-    n = z.size
+def _candidates(samples: FloatArray, sign: float) -> NDArray[np.intp]:
+    """Indices of the local maxima of ``sign * samples`` (periodic, the last sample is
+    the first phase again) within :data:`PEAK_CANDIDATES` of the range of the largest."""
+    z = sign * samples[:-1]
     best = float(np.max(z))
-    left, right = np.roll(z, 1), np.roll(z, -1)
     floor = best - PEAK_CANDIDATES * max(float(np.ptp(z)), abs(best), 1e-300)
-    candidates = np.flatnonzero((z >= left) & (z >= right) & (z >= floor))
-    h = period / n
-
-    def value(tau: float) -> float:
-        time = np.array([tau % period])
-        return float(sign * _signals(along(time))[name][0])
-
-    for i in candidates:
-        centre = float(t[i])
-        res = minimize_scalar(
-            lambda tau: -value(tau),
-            bounds=(centre - h, centre + h),
-            method="bounded",
-            options={"xatol": PEAK_XTOL * period},
-        )
-        if res.success and math.isfinite(res.fun):
-            best = max(best, -float(res.fun))
-    return sign * best
+    local = (z >= np.roll(z, 1)) & (z >= np.roll(z, -1)) & (z >= floor)
+    return np.flatnonzero(local)
 
 
 def _refined_extremes(along: Any, t: FloatArray, q: dict[str, Any]) -> dict[str, float]:
+    """Each candidate peak zoomed in on the dense solution, all signals at once.
+
+    A round evaluates :data:`ZOOM_POINTS` times across each candidate's bracket (one
+    vectorized evaluation for all of them), keeps the best point, and narrows the bracket
+    four-fold around it. After :data:`ZOOM_ROUNDS` rounds the points are 1/512 of a
+    sample spacing apart; the vertex of the parabola through the best of them and its
+    neighbours then errs by O(spacing^3), far below 1e-12 relative on the orbits here
+    (a vertex of coarser points could overshoot, so only the last is used).
+    """
+    period = float(t[-1])
+    h = period / (t.size - 1)
     sig = _signals(q)
-    out = {key: _refined_max(along, t, name, sign, sig[name]) for key, name, sign in _EXTREMES}
-    out["torque_peak_Nm"] = max(
-        _refined_max(along, t, "u", 1.0, sig["u"]), -_refined_max(along, t, "u", -1.0, sig["u"])
-    )
-    if np.all(q["fn"] > 0) and out["normal_force_min_N"] > 0:
-        out["friction_coefficient_required"] = max(
-            _refined_max(along, t, "ratio", 1.0, sig["ratio"]),
-            -_refined_max(along, t, "ratio", -1.0, sig["ratio"]),
-        )
+    wanted = [(key, name, sign) for key, name, sign in _EXTREMES]
+    wanted += [("torque_peak_Nm", "u", 1.0), ("torque_peak_Nm", "u", -1.0)]
+    friction = bool(np.all(q["fn"] > 0))
+    if friction:
+        wanted += [("friction_coefficient_required", "ratio", s) for s in (1.0, -1.0)]
+    # One bracket per (wanted entry, candidate): centre time and half-width.
+    owner: list[int] = []
+    centre: list[float] = []
+    best: list[float] = []
+    for w, (_, name, sign) in enumerate(wanted):
+        for i in _candidates(sig[name], sign):
+            owner.append(w)
+            centre.append(float(t[i]))
+            best.append(float(sign * sig[name][i]))
+    c = np.array(centre)
+    width = np.full(c.size, h)
+    grid = np.linspace(-1.0, 1.0, ZOOM_POINTS)
+    step = grid[1] - grid[0]
+    for last in [False] * (ZOOM_ROUNDS - 1) + [True]:
+        times = (c[:, None] + width[:, None] * grid[None, :]) % period
+        vals = _signals(along(times.ravel()))
+        z = np.empty_like(times)
+        for k, w in enumerate(owner):
+            _, name, sign = wanted[w]
+            z[k] = sign * vals[name][k * ZOOM_POINTS : (k + 1) * ZOOM_POINTS]
+        j = np.clip(np.argmax(z, axis=1), 1, ZOOM_POINTS - 2)
+        rows = np.arange(c.size)
+        y0, y1, y2 = z[rows, j - 1], z[rows, j], z[rows, j + 1]
+        top = z[rows, j]
+        if last:
+            # Only on the finest points: a coarse parabola may overshoot the peak.
+            curv = y0 - 2 * y1 + y2
+            ok = curv < 0
+            top = top.copy()
+            top[ok] = y1[ok] - (y0[ok] - y2[ok]) ** 2 / (8 * curv[ok])
+        for k in range(c.size):
+            best[k] = max(best[k], float(np.max(z[k])), float(top[k]))
+        c = c + width * grid[j]
+        width = width * step * 2
+    out: dict[str, float] = {}
+    for w, (key, _, sign) in enumerate(wanted):
+        # The largest of sign * signal; a peak of |signal| is the larger of its two sides.
+        value = max(best[k] for k in range(len(owner)) if owner[k] == w)
+        if key in ("torque_peak_Nm", "friction_coefficient_required"):
+            out[key] = max(out.get(key, -math.inf), value)
+        else:
+            out[key] = sign * value
+    if not (friction and out["normal_force_min_N"] > 0):
+        out.pop("friction_coefficient_required", None)
     return out
 
 
