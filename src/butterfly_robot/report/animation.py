@@ -36,20 +36,24 @@ def animation_data(
     """JSON-ready frames of ``run``: time, frame angle, ball world position and spin angle.
 
     ``t_max`` (s) ends the animation early (a long run would make a large page)."""
+    t_end = float(run.t[-1]) if t_max is None else min(float(run.t[-1]), t_max)
+    t_frames = np.arange(0.0, t_end + 1e-12, 1.0 / fps)
+    # Only the samples the frames need (and the one after): the rest of a long run
+    # would cost a root search per sample for nothing.
+    n = min(len(run.t), int(np.searchsorted(run.t, t_end, side="right")) + 1)
+    t, states = run.t[:n], run.states[:n]
     d = robot.dynamics
-    xi = d.to_internal(run.states)
+    xi = d.to_internal(states)
     rho = robot.geometry.ball_centre(xi[:, 1])
     c, s = np.cos(xi[:, 0]), np.sin(xi[:, 0])
     bx = c * rho[:, 0] - s * rho[:, 1]
     by = s * rho[:, 0] + c * rho[:, 1]
-    spin = d.ball_spin(run.states)
-    spin_angle = np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(run.t))])
-    t_end = float(run.t[-1]) if t_max is None else min(float(run.t[-1]), t_max)
-    t_frames = np.arange(0.0, t_end + 1e-12, 1.0 / fps)
+    spin = d.ball_spin(states)
+    spin_angle = np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(t))])
     contour = robot.geometry.contour(np.linspace(0, 2 * np.pi, 181))
 
     def at(y: FloatArray) -> list[float]:
-        return [round(float(v), 6) for v in np.interp(t_frames, run.t, y)]
+        return [round(float(v), 6) for v in np.interp(t_frames, t, y)]
 
     return {
         "label": label,
@@ -58,7 +62,7 @@ def animation_data(
         "verdict": (run.metadata.get("verdict") or {}).get("verdict"),
         "message": run.message,
         "t": [round(float(v), 4) for v in t_frames],
-        "theta": at(run.theta),
+        "theta": at(states[:, 0]),
         "x": at(bx),
         "y": at(by),
         "spin": at(spin_angle),
