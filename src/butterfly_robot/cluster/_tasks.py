@@ -193,7 +193,9 @@ def run_tasks(
             results[i] = fut.result()
         elif error is not None and _worker_lost(error):
             deaths[i] += 1
-            if deaths[i] < max_attempts and not (not own and isinstance(error, BrokenProcessPool)):
+            # A caller's broken pool cannot be replaced: nothing would run the retry.
+            replaceable = own or not isinstance(error, BrokenProcessPool)
+            if deaths[i] < max_attempts and replaceable:
                 return True
             lost.append(LostTask(i, deaths[i], f"{type(error).__name__}: {error}"))
         elif error is not None:

@@ -332,44 +332,36 @@ def _refined_extremes(along: Any, t: FloatArray, q: dict[str, Any]) -> dict[str,
     friction = bool(np.all(q["fn"] > 0))
     if friction:
         wanted += [("friction_coefficient_required", "ratio", s) for s in (1.0, -1.0)]
-    # One bracket per (wanted entry, candidate): centre time and half-width.
-    owner: list[int] = []
-    centre: list[float] = []
-    best: list[float] = []
-    for w, (_, name, sign) in enumerate(wanted):
-        for i in _candidates(sig[name], sign):
-            owner.append(w)
-            centre.append(float(t[i]))
-            best.append(float(sign * sig[name][i]))
-    c = np.array(centre)
+    # One bracket per (wanted entry, candidate): its entry, centre time and best value.
+    brackets = [
+        (w, i) for w, (_, name, sign) in enumerate(wanted) for i in _candidates(sig[name], sign)
+    ]
+    owner = np.array([w for w, _ in brackets])
+    c = np.array([float(t[i]) for _, i in brackets])
+    best = np.array([wanted[w][2] * sig[wanted[w][1]][i] for w, i in brackets])
     width = np.full(c.size, h)
     grid = np.linspace(-1.0, 1.0, ZOOM_POINTS)
-    step = grid[1] - grid[0]
+    rows = np.arange(c.size)
     for last in [False] * (ZOOM_ROUNDS - 1) + [True]:
         times = (c[:, None] + width[:, None] * grid[None, :]) % period
         vals = _signals(along(times.ravel()))
-        z = np.empty_like(times)
-        for k, w in enumerate(owner):
-            _, name, sign = wanted[w]
-            z[k] = sign * vals[name][k * ZOOM_POINTS : (k + 1) * ZOOM_POINTS]
+        z = np.stack(
+            [wanted[w][2] * vals[wanted[w][1]].reshape(times.shape)[k] for k, w in enumerate(owner)]
+        )
         j = np.clip(np.argmax(z, axis=1), 1, ZOOM_POINTS - 2)
-        rows = np.arange(c.size)
-        y0, y1, y2 = z[rows, j - 1], z[rows, j], z[rows, j + 1]
-        top = z[rows, j]
+        best = np.maximum(best, z.max(axis=1))
         if last:
-            # Only on the finest points: a coarse parabola may overshoot the peak.
+            # The vertex only on the finest points: a coarse parabola may overshoot the peak.
+            y0, y1, y2 = z[rows, j - 1], z[rows, j], z[rows, j + 1]
             curv = y0 - 2 * y1 + y2
             ok = curv < 0
-            top = top.copy()
-            top[ok] = y1[ok] - (y0[ok] - y2[ok]) ** 2 / (8 * curv[ok])
-        for k in range(c.size):
-            best[k] = max(best[k], float(np.max(z[k])), float(top[k]))
+            best[ok] = np.maximum(best[ok], y1[ok] - (y0[ok] - y2[ok]) ** 2 / (8 * curv[ok]))
         c = c + width * grid[j]
-        width = width * step * 2
+        width = width * (grid[1] - grid[0]) * 2
     out: dict[str, float] = {}
     for w, (key, _, sign) in enumerate(wanted):
         # The largest of sign * signal; a peak of |signal| is the larger of its two sides.
-        value = max(best[k] for k in range(len(owner)) if owner[k] == w)
+        value = float(np.max(best[owner == w]))
         if key in ("torque_peak_Nm", "friction_coefficient_required"):
             out[key] = max(out.get(key, -math.inf), value)
         else:

@@ -49,7 +49,6 @@ from butterfly_robot.planning import (
     sine_admissible_interval,
 )
 from butterfly_robot.planning.recommend import (
-    RECOMMEND_DEFAULTS,
     RecommendedMotion,
     recommend_motion,
 )
@@ -313,11 +312,11 @@ def run_study(
     mode = 1 if quick else 0
     step("recommended_design")
     if quick:
-        starts = (
-            [np.array([QUICK_DESIGN_START])] if RECOMMEND_DEFAULTS["family"] == "sine" else None
-        )
         rec = recommend_motion(
-            config, samples=0, max_evaluations=QUICK_DESIGN_EVALUATIONS, starts=starts
+            config,
+            samples=0,
+            max_evaluations=QUICK_DESIGN_EVALUATIONS,
+            starts=[np.array([QUICK_DESIGN_START])],
         )
     else:
         rec = recommend_motion(config)
