@@ -167,6 +167,8 @@ def test_sil_ten_minutes_equals_the_package_loop_and_stays_near_the_orbit(tmp_pa
     )
     package = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
     np.testing.assert_array_equal(res.u, package.u)
+    # No safe state latched in ten minutes: only the first frame, older than the filter.
+    assert res.metadata["exported_controller"]["status_seen"] == ["camera_rejected"]
     verdict = judge(
         res,
         stab.reduced,
