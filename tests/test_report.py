@@ -101,9 +101,10 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     # Every plant of the design's set kept the hardware margins (the design's metrics are
     # its worst plant's), and so does the nominal orbit.
     hw = exported.hardware
+    # The design accepts a constraint value down to -1e-6; the torque's is scaled by 10.
     worst = rec["design"]["metrics"]
     assert worst["friction"] <= hw.friction_coefficient - hw.friction_margin + 1e-6
-    assert worst["torque"] <= 0.5 * hw.torque_limit + 1e-9
+    assert worst["torque"] <= 0.5 * hw.torque_limit + 1e-7
     assert p.within_hardware
     assert rec["design"]["robust"]["ball_radius"] == MismatchSet().ball_radius
     assert rec["realistic"]["verdict"] in (
