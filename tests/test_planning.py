@@ -297,3 +297,19 @@ def test_orbit_extremes_are_exact_not_the_largest_samples(reduced):
     assert fine.summary()["friction_coefficient_required"] == pytest.approx(
         s["friction_coefficient_required"], rel=1e-9
     )
+
+
+def test_planning_loads_on_first_use_and_keeps_its_submodules():
+    """`planning` imports its modules lazily; its public names, and its submodules by
+    their own names, are still attributes, and an unknown name is an AttributeError."""
+    import importlib
+
+    import butterfly_robot.planning as planning
+
+    assert (
+        planning.nominal_orbit
+        is importlib.import_module("butterfly_robot.planning.orbit").nominal_orbit
+    )
+    assert planning.recommend is importlib.import_module("butterfly_robot.planning.recommend")
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        planning.no_such_name  # noqa: B018
