@@ -37,7 +37,13 @@ from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.geometry import Geometry, SymbolicGeometry
 from butterfly_robot.model.parameters import RobotParameters
 
-__all__ = ["Dynamics", "SymbolicDynamics", "symbolic_dynamics", "thesis_coriolis_rhs"]
+__all__ = [
+    "Dynamics",
+    "SymbolicDynamics",
+    "parametric_dynamics",
+    "symbolic_dynamics",
+    "thesis_coriolis_rhs",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -126,11 +132,35 @@ def eom_terms(
 
 def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> SymbolicDynamics:
     """Build the symbolic model for ``params`` on the symbolic geometry ``geo``."""
-    m = params.ball.mass
-    jb = params.ball.inertia
-    jf = params.frame_inertia
-    r = params.rolling_radius
-    grav = params.gravity
+    return _symbolic_dynamics(
+        params.ball.mass,
+        params.ball.inertia,
+        params.frame_inertia,
+        params.rolling_radius,
+        params.gravity,
+        geo,
+        (),
+    )
+
+
+def parametric_dynamics(shape: Any, gravity: float) -> tuple[SymbolicDynamics, ca.SX]:
+    """The symbolic model with the ball and frame as symbols ``p = (m, J_b, J_f, R)``
+    (kg, kg m^2, kg m^2, m; ``R`` the rolling radius), for one frame ``shape``.
+
+    One compiled function then serves every plant of a model-mismatch study. The
+    expressions are those of :func:`symbolic_dynamics` with the numbers replaced by
+    the symbols; ``force_of_qdd`` takes ``p`` as a third input.
+    """
+    from butterfly_robot.model.geometry import symbolic_geometry
+
+    p = ca.SX.sym("p_plant", 4)
+    geo = symbolic_geometry(shape, p[3])
+    return _symbolic_dynamics(p[0], p[1], p[2], p[3], gravity, geo, (p,)), p
+
+
+def _symbolic_dynamics(
+    m: Any, jb: Any, jf: Any, r: Any, grav: float, geo: SymbolicGeometry, extra: tuple[Any, ...]
+) -> SymbolicDynamics:
     theta = ca.SX.sym("theta")
     theta_dot = ca.SX.sym("theta_dot")
     varphi_dot = ca.SX.sym("varphi_dot")
@@ -167,8 +197,8 @@ def symbolic_dynamics(params: RobotParameters, geo: SymbolicGeometry) -> Symboli
     fn = ca.dot(rot @ geo.normal, total)
     fs = ca.dot(rot @ geo.tau, total)
     xi = ca.vertcat(theta, geo.phi, theta_dot, varphi_dot)
-    force_of_qdd = sx_function("force_of_qdd", [xi, qdd_sym], [fn, fs])
-    fn_u, fs_u = force_of_qdd(xi, qdd)
+    force_of_qdd = sx_function("force_of_qdd", [xi, qdd_sym, *extra], [fn, fs])
+    fn_u, fs_u = force_of_qdd(xi, qdd, *extra)
     return SymbolicDynamics(
         geo=geo,
         theta=theta,

@@ -82,8 +82,9 @@ class SymbolicGeometry:
         return ca.jacobian(expr, self.phi) / self.g_prime
 
 
-def symbolic_geometry(shape: Shape, rolling_radius: float) -> SymbolicGeometry:
-    """Build the symbolic geometry of ``shape`` for a ball of rolling radius R (m)."""
+def symbolic_geometry(shape: Shape, rolling_radius: float | ca.SX) -> SymbolicGeometry:
+    """Build the symbolic geometry of ``shape`` for a ball of rolling radius R (m), a
+    number or a CasADi symbol."""
     phi = ca.SX.sym("phi")
     r = rolling_radius
     delta = shape.delta(phi)
@@ -122,6 +123,59 @@ def symbolic_geometry(shape: Shape, rolling_radius: float) -> SymbolicGeometry:
         s_second=s_second,
         path_curvature=path_curvature,
         ds_dphi=ds_dphi,
+    )
+
+
+def check_ball_centre_curve(
+    phi: FloatArray, kappa: FloatArray, g_prime: FloatArray, rolling_radius: float
+) -> None:
+    """Raise :class:`FrameGeometryError` if the ball-centre curve has a cusp
+    (``1 + R kappa_f <= 0``) or ``g`` is not strictly increasing, on the points ``phi``."""
+    margin = 1.0 + rolling_radius * kappa
+    if np.min(margin) <= 0:
+        i = int(np.argmin(margin))
+        raise FrameGeometryError(
+            "the ball-centre curve has a cusp: at phi = "
+            f"{np.degrees(phi[i]):.3f} deg the concave radius of curvature "
+            f"{1 / abs(kappa[i]):.6g} m is smaller than the rolling radius "
+            f"R = {rolling_radius:.6g} m (1 + R kappa_f = {margin[i]:.3g}); "
+            "use a smaller ball or a smoother frame"
+        )
+    gp = g_prime
+    if np.min(gp) <= 0 or not np.all(np.isfinite(gp)):
+        i = int(np.argmin(np.nan_to_num(gp, nan=-np.inf)))
+        raise FrameGeometryError(
+            f"g(phi) is not strictly increasing: g'(phi) = {gp[i]:.3g} at "
+            f"phi = {np.degrees(phi[i]):.3f} deg"
+        )
+
+
+def invert_g(g_and_slope: Any, target: FloatArray, start: FloatArray) -> FloatArray:
+    """``phi`` with ``g(phi) = target`` for targets in ``[0, 2 pi)`` (safeguarded Newton
+    from ``start``); ``g_and_slope(phi)`` returns ``(g, g')`` at the points ``phi``."""
+    # |g(phi) - phi| < pi/2 because the atan2 term has a positive second argument.
+    lo = target - np.pi / 2
+    hi = target + np.pi / 2
+    x = np.asarray(start, dtype=float)
+    for _ in range(NEWTON_MAX_ITER):
+        gv, gp = (np.asarray(a).reshape(-1) for a in g_and_slope(x)[:2])
+        f = gv - target
+        lo = np.where(f < 0, x, lo)
+        hi = np.where(f > 0, x, hi)
+        step = f / gp
+        x_new = x - step
+        # Strict: a converged point whose step rounds to zero sits on its own bracket
+        # end, and must not be sent to the middle of the bracket.
+        outside = (x_new < lo) | (x_new > hi) | ~np.isfinite(x_new)
+        x_new = np.where(outside, 0.5 * (lo + hi), x_new)
+        # A few ulp: at the root, rounding in g makes the Newton step flicker by
+        # one or two ulp, and a stricter test only waits for the bracket to close.
+        done = np.abs(x_new - x) <= 4 * np.spacing(np.maximum(1.0, np.abs(x)))
+        x = x_new
+        if np.all(done):
+            return x
+    raise ConvergenceError(
+        "inverting varphi = g(phi) did not converge; is the frame valid (call Geometry.validate())?"
     )
 
 
@@ -291,36 +345,12 @@ class Geometry:
             raise ValueError("`varphi` must be finite")
         turns = np.floor(v / (2 * np.pi))
         target = (v - 2 * np.pi * turns).reshape(-1)
-        # |g(phi) - phi| < pi/2 because the atan2 term has a positive second argument.
-        lo = target - np.pi / 2
-        hi = target + np.pi / 2
         # Start from the interpolated inverse of a table of g (error about 1e-6 rad), so
         # Newton needs two or three steps instead of a dozen from phi = varphi.
         grid_phi, grid_varphi = self._inverse_table()
         x = np.interp(target, grid_varphi, grid_phi)
-        for _ in range(NEWTON_MAX_ITER):
-            gv, gp = (np.asarray(a).reshape(-1) for a in self._f_g(x.reshape(1, -1)))
-            f = gv - target
-            lo = np.where(f < 0, x, lo)
-            hi = np.where(f > 0, x, hi)
-            step = f / gp
-            x_new = x - step
-            # Strict: a converged point whose step rounds to zero sits on its own bracket
-            # end, and must not be sent to the middle of the bracket.
-            outside = (x_new < lo) | (x_new > hi) | ~np.isfinite(x_new)
-            x_new = np.where(outside, 0.5 * (lo + hi), x_new)
-            # A few ulp: at the root, rounding in g makes the Newton step flicker by
-            # one or two ulp, and a stricter test only waits for the bracket to close.
-            done = np.abs(x_new - x) <= 4 * np.spacing(np.maximum(1.0, np.abs(x)))
-            x = x_new
-            if np.all(done):
-                break
-        else:
-            raise ConvergenceError(
-                "inverting varphi = g(phi) did not converge; is the frame valid "
-                "(call Geometry.validate())?"
-            )
-        return (x + 2 * np.pi * turns.reshape(-1)).reshape(v.shape)
+        phi = invert_g(lambda x: self._f_g(x.reshape(1, -1)), target, x)
+        return (phi + 2 * np.pi * turns.reshape(-1)).reshape(v.shape)
 
     def _inverse_table(self) -> tuple[FloatArray, FloatArray]:
         # Built once per geometry; g is increasing on a validated frame.
@@ -396,24 +426,7 @@ class Geometry:
                 "the contour is not closed: delta(phi + 2 pi) differs from delta(phi) by "
                 f"{gap[i]:.3g} m at phi = {np.degrees(phi[i]):.3f} deg; use a 2 pi periodic delta"
             )
-        kappa = self.curvature(phi)
-        margin = 1.0 + self.rolling_radius * kappa
-        if np.min(margin) <= 0:
-            i = int(np.argmin(margin))
-            raise FrameGeometryError(
-                "the ball-centre curve has a cusp: at phi = "
-                f"{np.degrees(phi[i]):.3f} deg the concave radius of curvature "
-                f"{1 / abs(kappa[i]):.6g} m is smaller than the rolling radius "
-                f"R = {self.rolling_radius:.6g} m (1 + R kappa_f = {margin[i]:.3g}); "
-                "use a smaller ball or a smoother frame"
-            )
-        gp = self.g_prime(phi)
-        if np.min(gp) <= 0 or not np.all(np.isfinite(gp)):
-            i = int(np.argmin(np.nan_to_num(gp, nan=-np.inf)))
-            raise FrameGeometryError(
-                f"g(phi) is not strictly increasing: g'(phi) = {gp[i]:.3g} at "
-                f"phi = {np.degrees(phi[i]):.3f} deg"
-            )
+        check_ball_centre_curve(phi, self.curvature(phi), self.g_prime(phi), self.rolling_radius)
 
     def summary(self, points: int = VALIDATION_POINTS) -> GeometrySummary:
         """Shape facts over one revolution (see :class:`GeometrySummary`)."""
