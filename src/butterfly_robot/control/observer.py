@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,7 +69,6 @@ def rk4_step_function(
     s = dynamics.sym
     xi, u = s.xi, s.u
     f = sx_function("f", [xi, u], [s.xi_dot()])
-    dt = h / substeps
 
     def fric(x: ca.SX) -> ca.SX:
         if c_back == coulomb:  # the symmetric model, as it always was (same expressions)
@@ -76,20 +76,39 @@ def rk4_step_function(
         c = ca.if_else(x[2] > 0, coulomb, c_back)
         return -c * ca.tanh(x[2] / smoothing) - viscous * x[2]
 
-    x = xi
-    for _ in range(substeps):
-        k1 = f(x, u + fric(x))
-        x2 = x + dt / 2 * k1
-        k2 = f(x2, u + fric(x2))
-        x3 = x + dt / 2 * k2
-        k3 = f(x3, u + fric(x3))
-        x4 = x + dt * k3
-        k4 = f(x4, u + fric(x4))
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4_expression(lambda x, v: f(x, v), xi, u, h, substeps, fric)
     outs = [x, ca.jacobian(x, xi)] if jacobian else [x]
     return sx_function("rk4_step", [xi, u], outs)
 
 
+def rk4_expression(
+    f: Callable[[ca.SX, ca.SX], ca.SX],
+    xi: ca.SX,
+    u: ca.SX,
+    h: float,
+    substeps: int,
+    friction: Callable[[ca.SX], ca.SX],
+) -> ca.SX:
+    """The state after ``h`` (s) of RK4 in ``substeps`` on ``xi_dot = f(xi, u + friction(xi))``
+    with ``u`` held, as an expression in ``xi`` and ``u``."""
+    dt = h / substeps
+    x = xi
+    for _ in range(substeps):
+        k1 = f(x, u + friction(x))
+        x2 = x + dt / 2 * k1
+        k2 = f(x2, u + friction(x2))
+        x3 = x + dt / 2 * k2
+        k3 = f(x3, u + friction(x3))
+        x4 = x + dt * k3
+        k4 = f(x4, u + friction(x4))
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+#: RK4 steps of the filter's prediction per control period. One step of 1 ms errs by
+#: at most 5e-9 rad/s per period on the default robot's realistic run, where the
+#: process noise stands for 1.6e-3 rad/s per period (``examples/plant_substeps.py``).
+FILTER_SUBSTEPS = 1
 #: Prior std of the disturbance torque (N m).
 DISTURBANCE_STD0 = 5e-3
 #: Initial covariance of the estimate ``(theta, phi, theta_dot, varphi_dot)`` that the
@@ -120,13 +139,29 @@ class EKFSettings:
     disturbance_sigma: float | None = None
 
 
-def _augmented_step(dynamics: Dynamics, h: float) -> ca.Function:
-    """``(x_next, d x_next / d x) = step(x, u)`` for ``x = (xi, d)``: torque ``u + d``."""
-    step = rk4_step_function(dynamics, h, 2)
-    x = ca.SX.sym("x", 5)
+def _filter_step(dynamics: Dynamics, h: float, offset_free: bool) -> ca.Function:
+    """``(x_next, F) = step(x, u)``: ``x_next`` by one RK4 step over ``h``, the
+    torque ``u`` (plus ``d`` for ``x = (xi, d)``) held; ``F = I + h A`` with ``A`` the
+    Jacobian of the continuous dynamics at ``x`` (``d`` constant).
+
+    ``F`` is the first-order transition matrix, not the Jacobian of the RK4 step: they
+    differ by ``O(h^2 |A|^2)`` (below 1e-3 of ``F`` at 1 kHz on these robots), far inside
+    what the process noise stands for, and it costs a sixth (3.4k instead of 21k
+    operations per prediction, docs/decisions.md)."""
+    n = 5 if offset_free else 4
+    step = rk4_step_function(dynamics, h, FILTER_SUBSTEPS)
+    s = dynamics.sym
+    f = sx_function("f", [s.xi, s.u], [s.xi_dot()])
+    x = ca.SX.sym("x", n)
     u = ca.SX.sym("u")
-    xn = ca.vertcat(step(x[:4], u + x[4]), x[4])
-    return sx_function("rk4_step_d", [x, u], [xn, ca.densify(ca.jacobian(xn, x))])
+    torque = u + x[4] if offset_free else u
+    xn = step(x[:4], torque)
+    rate = f(x[:4], torque)
+    if offset_free:
+        xn = ca.vertcat(xn, x[4])
+        rate = ca.vertcat(rate, 0)
+    big_f = ca.SX.eye(n) + h * ca.jacobian(rate, x)
+    return sx_function("filter_step", [x, u], [xn, ca.densify(big_f)])
 
 
 def ekf_functions(
@@ -134,8 +169,8 @@ def ekf_functions(
 ) -> tuple[ca.Function, ca.Function]:
     """The filter's arithmetic as two CasADi functions (``P`` dense, column-major):
 
-    * ``ekf_predict(x, P, u) -> (x_next, F P F^T + Q)``: RK4 over ``h`` in 2 substeps,
-      ``F = d x_next / d x``;
+    * ``ekf_predict(x, P, u) -> (x_next, F P F^T + Q)``: one RK4 step over ``h``,
+      ``F = I + h A`` (``A = d xi_dot / d x`` at ``x``; see :func:`_filter_step`);
     * ``ekf_update(x, P, h, innov, r) -> (x + k innov, (I - k h^T) P (I - k h^T)^T +
       r k k^T)`` with ``k = P h / (h^T P h + r)``: one scalar measurement, Joseph form
       (stays symmetric and positive definite).
@@ -147,10 +182,7 @@ def ekf_functions(
     """
     offset_free = settings.disturbance_sigma is not None
     n = 5 if offset_free else 4
-    if offset_free:
-        step = _augmented_step(dynamics, h)
-    else:
-        step = rk4_step_function(dynamics, h, 2, jacobian=True)
+    step = _filter_step(dynamics, h, offset_free)
     x = ca.SX.sym("x", n)
     p = ca.SX.sym("P", n, n)
     u = ca.SX.sym("u")
