@@ -20,6 +20,7 @@ def private_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr("butterfly_robot.compiled._MEMO", {})
     monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
+    monkeypatch.setattr("butterfly_robot.simulation._realistic_native._MEMO", [])
 
 
 def test_compiled_functions_equal_the_virtual_machine(robot):
@@ -85,24 +86,48 @@ def test_second_process_loads_from_the_cache(robot, monkeypatch):
     assert not list(cache_dir().glob(".*.part"))
 
 
-def test_realistic_loop_compiled_is_bit_identical():
-    """Controller, observer and plant in C give the interpreted loop's numbers exactly,
-    with and without a mismatched plant (compiled outside the cache)."""
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+def test_realistic_loop_compiled_end_to_end_is_bit_identical():
+    """The loop compiled end to end (driver, plant, observer and controller in one
+    library) gives the Python loop's numbers exactly, whether Python evaluates CasADi's
+    virtual machine or compiled functions tick by tick: with and without a mismatched
+    plant, with asymmetric friction and the measurements recorded, and on a run that
+    ends in a slip. One library serves every plant."""
+    from butterfly_robot.simulation.closed_loop import (
+        Mismatch,
+        _simulate_closed_loop,
+        loop_options,
+    )
 
     stab = stabilizer_from_config(RobotConfig())
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
     x0[0] += 0.01
-    for mm in (Mismatch(), Mismatch(0.02, -0.02, 0.01)):
+    cases = [
+        {"mismatch": Mismatch()},
+        {"mismatch": Mismatch(0.02, -0.02, 0.01), "coulomb_backward": 5e-3},
+        {"mismatch": Mismatch(-0.03, 0.01, -0.02), "mu": 0.02, "record_measurements": True},
+    ]
+    for kw in cases:
         runs = [
-            simulate_closed_loop(
+            _simulate_closed_loop(
                 stab.robot,
                 stab.controller,
                 x0,
-                loop_options(None, realistic=True, duration=0.5, mismatch=mm, compiled=c),
+                loop_options(None, realistic=True, duration=0.5, compiled=c, **kw),
+                None,
+                native=native,
             )
-            for c in (False, True)
+            for c, native in ((False, False), (True, False), (True, True))
         ]
-        np.testing.assert_array_equal(runs[1].states, runs[0].states)
-        np.testing.assert_array_equal(runs[1].u, runs[0].u)
-    assert len(list(cache_dir().glob("plant_out_*.so"))) == 1  # the unmismatched plant only
+        for other in runs[1:]:
+            assert (other.status, other.message) == (runs[0].status, runs[0].message)
+            assert other.events == runs[0].events
+            for key in ("states", "u", "normal_force", "friction_force", "energy", "iom_error"):
+                np.testing.assert_array_equal(getattr(other, key), getattr(runs[0], key))
+            for key in ("rolled_one_way", "control_ticks", "transverse_error_final"):
+                assert other.metadata[key] == runs[0].metadata[key]
+            if kw.get("record_measurements"):
+                a, b = other.measurements, runs[0].measurements
+                for key in ("t", "theta", "torque", "camera_x", "camera_t_capture"):
+                    np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    assert runs[0].status == "slipped"  # the last case ends early, as it should
+    assert len(list(cache_dir().glob("bfr_realistic_loop_*.so"))) == 1

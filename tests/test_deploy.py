@@ -118,6 +118,33 @@ def test_sil_torques_equal_the_python_loop(setup):
     assert np.max(np.abs(c.u)) > 1e-3  # and not trivially (zero torque)
 
 
+def test_sil_compiled_end_to_end_equals_the_calls_tick_by_tick(setup):
+    """Software in the loop in one library (the exported sources with the loop's driver)
+    gives what calling the exported library tick by tick gives, safe state included: a
+    launch too slow for the orbit rolls back, and the controller latches its fault."""
+    cfg, folder, stab, x0 = setup
+    slow = x0.copy()
+    slow[2:] *= 0.3
+    seen = []
+    for start in (x0, slow):
+        opts = loop_options(
+            cfg.loop, realistic=True, duration=2.0, mu=0.6, record_measurements=True
+        )
+        native = simulate_closed_loop(
+            stab.robot, stab.controller, start, opts, exported=ExportedController(folder)
+        )
+        ticks = simulate_closed_loop(
+            stab.robot, stab.controller, start, opts, exported=Recording(ExportedController(folder))
+        )
+        assert (native.status, native.message) == (ticks.status, ticks.message)
+        np.testing.assert_array_equal(native.states, ticks.states)
+        np.testing.assert_array_equal(native.u, ticks.u)
+        np.testing.assert_array_equal(native.measurements.torque, ticks.measurements.torque)
+        assert native.metadata["exported_controller"] == ticks.metadata["exported_controller"]
+        seen.append(native.metadata["exported_controller"]["status_seen"])
+    assert "rolled_back" in seen[1] and "rolled_back" not in seen[0], seen
+
+
 @pytest.mark.slow
 def test_sil_twenty_seconds_equal_and_sanitized_main_agrees(setup, tmp_path):
     py, c, rec = _sil(setup, 20.0, recording=True)

@@ -302,16 +302,21 @@ def test_closed_pipe_is_quiet_and_exits_141():
 
 def test_ctrl_c_ends_promptly_with_130(tmp_path):
     """SIGINT during a long realistic run: one line on stderr, exit 130, within seconds."""
+    # The longest run the CLI stores (10^6 samples); the signal goes once it reports
+    # progress, so however fast the machine the run is under way and far from its end.
+    cmd = [*CLI, "simulate", "--controller", "stabilizing", "--realistic"]
     proc = subprocess.Popen(
-        [*CLI, "simulate", "--controller", "stabilizing", "--realistic", "--duration", "600"],
+        [*cmd, "--duration", "10000", "--progress", "--json"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6)
+    assert proc.stderr is not None
+    first = proc.stderr.readline()
     sent = time.perf_counter()
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    _, rest = proc.communicate(timeout=30)
+    err = first + rest
     assert time.perf_counter() - sent < 3
     assert proc.returncode == 130
     assert "interrupted" in err and "Traceback" not in err

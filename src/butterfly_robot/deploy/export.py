@@ -37,7 +37,13 @@ from butterfly_robot._version import __version__
 from butterfly_robot.control.observer import DISTURBANCE_STD0, P0_DIAG, ekf_functions
 from butterfly_robot.model._casadi import sx_function
 
-__all__ = ["EXPORT_FILES", "ControllerSources", "ExportSettings", "controller_sources"]
+__all__ = [
+    "EXPORT_FILES",
+    "ControllerSources",
+    "ExportSettings",
+    "controller_c_files",
+    "controller_sources",
+]
 
 #: Files of an exported controller folder.
 EXPORT_FILES = (
@@ -189,6 +195,37 @@ def controller_sources(
         The config the motion came from (kept in ``export.json``).
     """
     robot, controller = stabilizer.robot, stabilizer.controller
+    x0 = np.asarray(launch_state, dtype=float)
+    files = controller_c_files(
+        robot, controller, observer, settings, robot.dynamics.to_internal(x0)
+    )
+    pkg = resources.files("butterfly_robot.deploy") / "c"
+    for name in ("main.c", "Makefile", "CMakeLists.txt"):
+        files[name] = (pkg / name).read_bytes()
+    table = phase_table(controller)
+    files["phase_table.csv"] = _table_csv(table).encode()
+    files["phase_table.json"] = (json.dumps(table, indent=1) + "\n").encode()
+    description = {
+        "package_version": __version__,
+        "settings": asdict(settings),
+        "observer": asdict(observer),
+        "offset_free": observer.disturbance_sigma is not None,
+        "launch_state": x0.tolist(),
+        "design": stabilizer.design.summary(),
+        "config": config_text,
+    }
+    files["export.json"] = (json.dumps(description, indent=1) + "\n").encode()
+    return ControllerSources(files, description)
+
+
+def controller_c_files(
+    robot: Any, controller: Any, observer: Any, settings: ExportSettings, launch_xi: Any
+) -> dict[str, bytes]:
+    """The controller's C files (``bfr_controller.[ch]``, ``bfr_numerics.[ch]``,
+    ``bfr_config.h``) for the model ``robot``, the
+    :class:`~butterfly_robot.control.TransverseController` ``controller``, the observer's
+    :class:`~butterfly_robot.control.observer.EKFSettings` and the internal launch state
+    ``launch_xi = (theta, phi, theta_dot, varphi_dot)``."""
     dyn = robot.dynamics
     h = 1.0 / settings.control_rate
     offset_free = observer.disturbance_sigma is not None
@@ -207,9 +244,8 @@ def controller_sources(
     if offset_free:
         p0.append(DISTURBANCE_STD0**2)
     q_enc = 2 * math.pi / observer.encoder_counts
-    x0 = np.asarray(launch_state, dtype=float)
-    xi0 = dyn.to_internal(x0)
-    lin = stabilizer.design.linearization
+    xi0 = np.asarray(launch_xi, dtype=float)
+    lin = controller.design.linearization
     direction = 1.0 if lin.varphi_dot0 > 0 else -1.0
     defines = {
         "BFR_NX": (str(nx), "estimated states: theta, phi, theta_dot, varphi_dot[, d]"),
@@ -250,25 +286,12 @@ def controller_sources(
 
     files: dict[str, bytes] = {}
     pkg = resources.files("butterfly_robot.deploy") / "c"
-    for name in ("bfr_controller.h", "bfr_controller.c", "main.c", "Makefile", "CMakeLists.txt"):
+    for name in ("bfr_controller.h", "bfr_controller.c"):
         files[name] = (pkg / name).read_bytes()
     files["bfr_numerics.c"] = num_c
     files["bfr_numerics.h"] = num_h
     files["bfr_config.h"] = config_h
-    table = phase_table(controller)
-    files["phase_table.csv"] = _table_csv(table).encode()
-    files["phase_table.json"] = (json.dumps(table, indent=1) + "\n").encode()
-    description = {
-        "package_version": __version__,
-        "settings": asdict(settings),
-        "observer": asdict(observer),
-        "offset_free": offset_free,
-        "launch_state": x0.tolist(),
-        "design": stabilizer.design.summary(),
-        "config": config_text,
-    }
-    files["export.json"] = (json.dumps(description, indent=1) + "\n").encode()
-    return ControllerSources(files, description)
+    return files
 
 
 def phase_table(controller: Any) -> dict[str, Any]:

@@ -24,7 +24,7 @@ loop commands ``u - d_hat``: the standing error that axle friction and a wrong f
 inertia or ball mass leave under proportional feedback goes. It needs the observer
 (a camera); with the true state fed back there is nothing to estimate ``d`` from.
 
-The plant is integrated with RK4 (4 substeps per control period) under zero-order
+The plant is integrated with RK4 (2 substeps per control period) under zero-order
 hold. Camera frames are time-stamped on the controller's clock: a capture happens at
 the first control tick at or after ``n / camera_rate``, so frames come every 8 or 9 ms
 and on average at 120 Hz. Contact and slip are checked at every control tick (1 ms
@@ -47,10 +47,11 @@ from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
-from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF, rk4_step_function
+from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF
 from butterfly_robot.errors import CompilerError
-from butterfly_robot.model._casadi import sx_function
+from butterfly_robot.model.parameters import RobotParameters
 from butterfly_robot.model.robot import Robot
+from butterfly_robot.simulation._plant import plant_functions
 from butterfly_robot.simulation.controllers import compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 from butterfly_robot.simulation.simulator import _params_dict
@@ -59,12 +60,17 @@ __all__ = ["LOOP_KEYS", "LoopOptions", "Mismatch", "loop_options", "simulate_clo
 
 FloatArray = NDArray[np.float64]
 
-#: RK4 substeps of the plant per control period.
-PLANT_SUBSTEPS = 4
+#: RK4 substeps of the plant per control period. Two substeps of 0.5 ms err by at most
+#: 4e-10 rad/s per 1 ms period on the default robot's realistic run, 8e-6 rad/s if
+#: 20 000 periods added up (``examples/plant_substeps.py``), far below what the camera
+#: noise leaves (tolerance 0.1 rad/s); four cost twice as much.
+PLANT_SUBSTEPS = 2
 #: Smoothing velocity of the Coulomb friction model (rad/s).
 FRICTION_SMOOTHING = 1e-2
 #: Control ticks between two looks for a pending Ctrl-C.
 INTERRUPT_EVERY = 100
+#: Wall time between two progress reports (s).
+PROGRESS_EVERY_S = 0.5
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
 #: Default acceleration uncertainty of the observer (rad/s^2). From 30-run realistic
@@ -104,18 +110,33 @@ class Mismatch:
             )
             object.__setattr__(self, key, v)
 
+    @property
+    def is_zero(self) -> bool:
+        return self.ball_mass == self.frame_inertia == self.ball_radius == self.ball_inertia == 0.0
+
     def apply(self, robot: Robot) -> Robot:
-        if self.ball_mass == self.frame_inertia == self.ball_radius == self.ball_inertia == 0.0:
+        """The plant as a :class:`Robot` (``robot`` itself without mismatch)."""
+        if self.is_zero:
             return robot
-        try:
-            return Robot(
-                robot.params.perturbed(
-                    ball_mass=self.ball_mass,
-                    frame_inertia=self.frame_inertia,
-                    ball_radius=self.ball_radius,
-                    ball_inertia=self.ball_inertia,
-                )
+        return self._checked(lambda: Robot(self.parameters(robot.params)))
+
+    def parameters(self, params: RobotParameters) -> RobotParameters:
+        """The plant's parameters (``params`` itself without mismatch)."""
+        if self.is_zero:
+            return params
+        return self._checked(
+            lambda: params.perturbed(
+                ball_mass=self.ball_mass,
+                frame_inertia=self.frame_inertia,
+                ball_radius=self.ball_radius,
+                ball_inertia=self.ball_inertia,
             )
+        )
+
+    def _checked(self, build: Callable[[], Any]) -> Any:
+        """``build()``, with a parameter or geometry error named as this mismatch's."""
+        try:
+            return build()
         except ValueError as exc:
             raise ValueError(
                 f"the mismatch (loop.mismatch_ball_mass = {self.ball_mass:g}, "
@@ -170,8 +191,8 @@ class LoopOptions:
         :class:`butterfly_robot.logs.RecordedRun` that ``replay`` reads back.
     compiled : bool or None
         Evaluate the plant, the sensors, the controller and the observer as compiled C;
-        ``None`` (default): if a C compiler is found. The numbers are the same. A
-        mismatched plant is compiled in a temporary folder (0.4 s), not in the cache.
+        ``None`` (default): if a C compiler is found. The numbers are the same. The
+        plant takes its parameters at run time: one library serves every plant.
     """
 
     duration: float = 20.0
@@ -446,8 +467,9 @@ def simulate_closed_loop(
 ) -> SimulationResult:
     """Run the sampled closed loop from the public plant state ``x0``.
 
-    ``robot`` is the controller's (nominal) model; the plant is
-    ``options.mismatch.apply(robot)``. With ``exported`` (a
+    ``robot`` is the controller's (nominal) model; the plant has the parameters
+    ``options.mismatch.parameters(robot.params)`` (one parametric model for every
+    plant, :mod:`butterfly_robot.simulation._plant`). With ``exported`` (a
     :class:`butterfly_robot.deploy.ExportedController`), software in the loop: the
     exported C library estimates and computes the torque in place of the package's
     observer and ``controller`` (which then only gives the transverse errors of the
@@ -457,163 +479,202 @@ def simulate_closed_loop(
     records whether the ball rolled one way throughout (``rolled_one_way``) and the
     largest transverse error over the last second.
     """
+    return _simulate_closed_loop(robot, controller, x0, options, exported, native=True)
+
+
+def _simulate_closed_loop(
+    robot: Robot,
+    controller: TransverseController,
+    x0: ArrayLike,
+    options: LoopOptions | None,
+    exported: Any | None,
+    *,
+    native: bool,
+) -> SimulationResult:
+    """:func:`simulate_closed_loop`; ``native=False`` keeps the loop in Python even with
+    ``compiled`` (the compiled functions called tick by tick: the reference the tests
+    hold the compiled loop to)."""
     opts = options if options is not None else LoopOptions()
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (4,) or not np.all(np.isfinite(x0)):
         raise ValueError(f"`x0` must be 4 finite numbers, got {x0!r}")
     rng = np.random.default_rng(opts.seed)
-    plant = opts.mismatch.apply(robot)
+    nominal = robot.dynamics
     h = 1.0 / opts.control_rate
-    plant_step: Any = rk4_step_function(
-        plant.dynamics,
-        h,
-        PLANT_SUBSTEPS,
-        coulomb=opts.coulomb,
-        viscous=opts.viscous,
-        coulomb_backward=opts.coulomb_backward,
-        smoothing=FRICTION_SMOOTHING,
+    plant_params = opts.mismatch.parameters(robot.params)
+    mismatched = plant_params is not robot.params
+    pf = plant_functions(
+        robot.params.shape, robot.params.gravity, h, PLANT_SUBSTEPS, FRICTION_SMOOTHING
     )
-    pd = plant.dynamics
-    f_out: Any = sx_function(
-        "plant_out",
-        [pd.sym.xi, pd.sym.u],
-        [pd.sym.normal_force, pd.sym.friction_force, pd.sym.energy, pd.sym.geo.g, pd.sym.world_pos],
-    )
+    p_plant = pf.parameters(plant_params, opts.coulomb, opts.coulomb_backward, opts.viscous)
+    if mismatched:
+        opts.mismatch._checked(lambda: pf.check(p_plant))
     if exported is not None:
         _check_exported(exported, opts)
     compiled = use_compiled(opts.compiled)
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
+    step_fn: Any = pf.step
+    out_fn: Any = pf.out
     if compiled:
         try:
             c_torque = compiled_torque(controller)
-            # A mismatched plant is a new model in each run: compiled, but not kept on disk.
-            c_step = compile_function(plant_step, persistent=plant is robot)
-            c_out = compile_function(f_out, persistent=plant is robot)
+            c_step = compile_function(pf.step)
+            c_out = compile_function(pf.out)
         except CompilerError as exc:
             if opts.compiled is not None:
                 raise
             fall_back_to_interpreted(exc)
             compiled = False
         else:
-            torque, plant_step, f_out = c_torque, c_step, c_out
-    nominal = robot.dynamics
-    xi = pd.to_internal(x0)
+            torque, step_fn, out_fn = c_torque, c_step, c_out
+
+    def plant_step(xi: FloatArray, u: float) -> Any:
+        return step_fn(xi, u, p_plant)
+
+    def f_out(xi: FloatArray, u: float) -> Any:
+        return out_fn(xi, u, p_plant)
+
+    xi = pf.internal_state(x0, p_plant, nominal.geometry)
     n_steps = round(opts.duration * opts.control_rate)
     observe = opts.camera_rate is not None
-    latency_steps = round(opts.camera_latency * opts.control_rate)
-    ekf = None
-    if exported is not None:
-        exported.init(x0)
-    elif observe:
-        ekf = LatencyEKF(
-            nominal,
-            h,
-            latency_steps,
-            opts.observer_settings(),
-            nominal.to_internal(x0),
-            np.diag(P0_DIAG),
-            compiled=compiled,
-        )
-    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
-    next_frame = 0.0
-    # (arrival tick, capture tick, ball world position, theta_enc at capture)
-    pending: list[tuple[int, int, FloatArray, float]] = []
-    every = max(1, round(opts.sample_dt * opts.control_rate))
-    rec = _Recorder()
-    status, message = "completed", f"ran the full {opts.duration:g} s"
-    events: list[Event] = []
-    u = 0.0
-    rolled_one_way = True
     direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
+    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
     start = time.perf_counter()
-    last_report = start
-    xi_ctrl = nominal.to_internal(x0)
-    d_hat = 0.0
-    status_seen = 0
-    log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
-    for k in range(n_steps + 1):
-        t = k * h
-        # Sensors at tick k.
-        counts = math.floor(xi[0] / enc_q + 0.5) if enc_q else 0
-        theta_enc = counts * enc_q if enc_q else float(xi[0])
-        out = f_out(xi, u)
-        fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
-        pos = np.asarray(out[4]).ravel()
-        if k % every == 0 or k == n_steps:
-            rec.add(t, xi, varphi, u, fn, fs, energy)
-        if k > 0:
-            lost = opts.check_contact and fn <= 0
-            slip = opts.mu is not None and abs(fs) > opts.mu * fn
-            if lost or slip or not np.all(np.isfinite(xi)):
-                kind = "contact_lost" if lost else ("slipped" if slip else "failed")
-                status = kind
-                message = {
-                    "contact_lost": "the ball left the frame (F_n <= 0)",
-                    "slipped": f"the ball slipped (|F_s| > mu F_n, mu = {opts.mu})",
-                    "failed": "the state became non-finite",
-                }[kind] + f" at t = {t:.4f} s (control-tick resolution)"
-                state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
-                events.append(Event(kind, t, state))
-                if rec.t[-1] != t:
-                    rec.add(t, xi, varphi, u, fn, fs, energy)
-                break
-            if xi[3] * direction <= 0:
-                rolled_one_way = False
-        if k == n_steps:
-            break
-        # Camera capture at tick k; the frame arrives latency_steps later.
-        if observe and t >= next_frame - 1e-12:
-            noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
-            pending.append((k + latency_steps, k, noisy, theta_enc))
-            next_frame += 1.0 / float(opts.camera_rate or 1.0)
-        # Estimate.
-        if exported is not None:
-            arrived = []
-            # One frame per call (the C API's); with a fixed latency and camera_rate <=
-            # control_rate frames never arrive two at a tick.
-            if pending and pending[0][0] <= k:
-                _, k_cap, ball, _ = pending.pop(0)
-                arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
-            u = exported.step_torque(t, float(counts), arrived[0] if arrived else None)
-            status_seen |= exported.last_status
+    run = None
+    if native and compiled and observe and enc_q and _native_exported(exported):
+        run = _run_native(robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
+    latency_steps = round(opts.camera_latency * opts.control_rate)
+    if run is not None:
+        status, k, rolled_one_way, status_seen = (
+            run.result,
+            run.ticks,
+            run.rolled_one_way,
+            run.status_seen,
+        )
+        events: list[Event] = []
+        if status == "completed":
+            message = f"ran the full {opts.duration:g} s"
         else:
-            arrived = []
-            if ekf is not None:
-                if k > 0:
-                    ekf.step(u, theta_enc)
-                while pending and pending[0][0] <= k:
-                    _, k_cap, ball, th_c = pending.pop(0)
-                    ekf.camera(k - k_cap, ball, th_c)
+            message = _end_message(status, run.event_t, opts.mu)
+            events.append(Event(status, run.event_t, run.event_state))
+        ts, states, u_arr = run.t, run.xi.copy(), run.u
+        fn_arr, fs_arr, e_arr = run.normal_force, run.friction_force, run.energy
+        states[:, 1] = run.varphi
+        log = None
+        if run.log is not None:
+            log = _MeasurementLog(0)
+            log.t, log.theta, log.counts, log.u, log.cam = (
+                run.log[key] for key in ("t", "theta", "counts", "u", "cam")
+            )
+    else:
+        ekf = None
+        if exported is not None:
+            exported.init(x0)
+        elif observe:
+            ekf = LatencyEKF(
+                nominal,
+                h,
+                latency_steps,
+                opts.observer_settings(),
+                nominal.to_internal(x0),
+                np.diag(P0_DIAG),
+                compiled=compiled,
+            )
+        next_frame = 0.0
+        # (arrival tick, capture tick, ball world position, theta_enc at capture)
+        pending: list[tuple[int, int, FloatArray, float]] = []
+        every = max(1, round(opts.sample_dt * opts.control_rate))
+        rec = _Recorder()
+        log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
+        status, message = "completed", f"ran the full {opts.duration:g} s"
+        events = []
+        u = 0.0
+        rolled_one_way = True
+        last_report = start
+        xi_ctrl = nominal.to_internal(x0)
+        d_hat = 0.0
+        status_seen = 0
+        for k in range(n_steps + 1):
+            t = k * h
+            # Sensors at tick k.
+            counts = math.floor(xi[0] / enc_q + 0.5) if enc_q else 0
+            theta_enc = counts * enc_q if enc_q else float(xi[0])
+            out = f_out(xi, u)
+            fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
+            pos = np.asarray(out[4]).ravel()
+            if k % every == 0 or k == n_steps:
+                rec.add(t, xi, varphi, u, fn, fs, energy)
+            if k > 0:
+                lost = opts.check_contact and fn <= 0
+                slip = opts.mu is not None and abs(fs) > opts.mu * fn
+                if lost or slip or not np.all(np.isfinite(xi)):
+                    kind = "contact_lost" if lost else ("slipped" if slip else "failed")
+                    status, message = kind, _end_message(kind, t, opts.mu)
+                    state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
+                    events.append(Event(kind, t, state))
+                    if rec.t[-1] != t:
+                        rec.add(t, xi, varphi, u, fn, fs, energy)
+                    break
+                if xi[3] * direction <= 0:
+                    rolled_one_way = False
+            if k == n_steps:
+                break
+            # Camera capture at tick k; the frame arrives latency_steps later.
+            if observe and t >= next_frame - 1e-12:
+                noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
+                pending.append((k + latency_steps, k, noisy, theta_enc))
+                next_frame += 1.0 / float(opts.camera_rate or 1.0)
+            # Estimate.
+            if exported is not None:
+                arrived = []
+                # One frame per call (the C API's); with a fixed latency and camera_rate <=
+                # control_rate frames never arrive two at a tick.
+                if pending and pending[0][0] <= k:
+                    _, k_cap, ball, _ = pending.pop(0)
                     arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
-                xi_ctrl = ekf.xi
-                d_hat = ekf.disturbance
+                u = exported.step_torque(t, float(counts), arrived[0] if arrived else None)
+                status_seen |= exported.last_status
             else:
-                xi_ctrl = xi.copy()
-                if enc_q:
-                    xi_ctrl[0] = theta_enc
-                if plant is not robot:
-                    # The controller's geometry differs: it sees the true varphi, mapped to its phi.
-                    xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-            # Offset-free: the plant receives u + d, so command u - d_hat.
-            u = float(torque(t, xi_ctrl)) - d_hat
-            if not math.isfinite(u):
-                u = 0.0
-            if opts.torque_limit is not None:
-                u = min(max(u, -opts.torque_limit), opts.torque_limit)
-        if log is not None:
-            log.add(k, t, theta_enc, counts if enc_q else None, u, arrived)
-        xi = np.asarray(plant_step(xi, u)).ravel()
-        if k % INTERRUPT_EVERY == 0:
-            check_interrupt()
-        if opts.progress is not None:
-            now = time.perf_counter()
-            if now - last_report > 0.5:
-                last_report = now
-                opts.progress(t, opts.duration)
+                arrived = []
+                if ekf is not None:
+                    if k > 0:
+                        ekf.step(u, theta_enc)
+                    while pending and pending[0][0] <= k:
+                        _, k_cap, ball, th_c = pending.pop(0)
+                        ekf.camera(k - k_cap, ball, th_c)
+                        arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
+                    xi_ctrl = ekf.xi
+                    d_hat = ekf.disturbance
+                else:
+                    xi_ctrl = xi.copy()
+                    if enc_q:
+                        xi_ctrl[0] = theta_enc
+                    if mismatched:
+                        # The controller's geometry differs: it sees the true varphi,
+                        # mapped to its phi.
+                        xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
+                # Offset-free: the plant receives u + d, so command u - d_hat.
+                u = float(torque(t, xi_ctrl)) - d_hat
+                if not math.isfinite(u):
+                    u = 0.0
+                if opts.torque_limit is not None:
+                    u = min(max(u, -opts.torque_limit), opts.torque_limit)
+            if log is not None:
+                log.add(k, t, theta_enc, counts if enc_q else None, u, arrived)
+            xi = np.asarray(plant_step(xi, u)).ravel()
+            if k % INTERRUPT_EVERY == 0:
+                check_interrupt()
+            if opts.progress is not None:
+                now = time.perf_counter()
+                if now - last_report > PROGRESS_EVERY_S:
+                    last_report = now
+                    opts.progress(t, opts.duration)
+        ts = np.array(rec.t)
+        states = np.array(rec.xi)
+        states[:, 1] = np.array(rec.varphi)
+        u_arr, fn_arr, fs_arr = np.array(rec.u), np.array(rec.fn), np.array(rec.fs)
+        e_arr = np.array(rec.energy)
     wall = time.perf_counter() - start
-    ts = np.array(rec.t)
-    states = np.array(rec.xi)
-    states[:, 1] = np.array(rec.varphi)
     # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
     finite = np.all(np.isfinite(states), axis=1)
     x_perp = np.full((len(states), 3), math.nan)
@@ -625,7 +686,7 @@ def simulate_closed_loop(
     meta = {
         "package_version": __version__,
         "parameters": _params_dict(robot),
-        "plant_parameters": _params_dict(plant),
+        "plant_parameters": plant_params.to_dict(strict=False),
         "controller": controller.describe(),
         "loop": opts.describe(),
         "rolled_one_way": rolled_one_way,
@@ -647,14 +708,107 @@ def simulate_closed_loop(
         message=message,
         t=ts,
         states=states,
-        u=np.array(rec.u),
-        normal_force=np.array(rec.fn),
-        friction_force=np.array(rec.fs),
-        energy=np.array(rec.energy),
+        u=u_arr,
+        normal_force=fn_arr,
+        friction_force=fs_arr,
+        energy=e_arr,
         vhc_error=x_perp[:, 0],
         iom_error=x_perp[:, 2],
         events=tuple(events),
         rhs_evaluations=k * PLANT_SUBSTEPS * 4,
         wall_time=wall,
         metadata=meta,
+    )
+
+
+def _native_exported(exported: Any) -> bool:
+    """The compiled loop takes no controller or an exported folder as such; any other
+    object (a wrapper that records the calls, say) is called tick by tick."""
+    if exported is None:
+        return True
+    from butterfly_robot.deploy import ExportedController
+
+    return type(exported) is ExportedController
+
+
+def _end_message(kind: str, t: float, mu: float | None) -> str:
+    return {
+        "contact_lost": "the ball left the frame (F_n <= 0)",
+        "slipped": f"the ball slipped (|F_s| > mu F_n, mu = {mu})",
+        "failed": "the state became non-finite",
+    }[kind] + f" at t = {t:.4f} s (control-tick resolution)"
+
+
+def _run_native(
+    robot: Robot,
+    controller: TransverseController,
+    opts: LoopOptions,
+    pf: Any,
+    exported: Any,
+    xi0: FloatArray,
+    x0: FloatArray,
+    p_plant: FloatArray,
+    rng: np.random.Generator,
+    direction: float,
+) -> Any:
+    """The run in the compiled loop, or None if it cannot be built (no compiler)."""
+    from butterfly_robot.simulation._realistic_native import native_loop, package_controller_files
+
+    if exported is not None:
+        files = {
+            f.name: f.read_bytes()
+            for f in sorted(exported.folder.iterdir())
+            if f.suffix in (".c", ".h") and f.name != "main.c"
+        }
+        key: tuple[Any, ...] = ("exported", *(v for kv in sorted(files.items()) for v in kv))
+
+        def build() -> dict[str, bytes]:
+            return files
+
+        xi_ctrl0 = None
+    else:
+        settings = opts.observer_settings()
+        key = (
+            "package",
+            robot,
+            controller,
+            float(opts.control_rate),
+            opts.torque_limit,
+            round(opts.camera_latency * opts.control_rate),
+            settings.sigma_acc,
+            settings.camera_noise,
+            settings.encoder_counts,
+            settings.disturbance_sigma,
+        )
+
+        def build() -> dict[str, bytes]:
+            return package_controller_files(robot, controller, opts)
+
+        xi_ctrl0 = robot.dynamics.to_internal(x0)
+    try:
+        loop = native_loop(key, build, pf)
+    except CompilerError as exc:
+        if opts.compiled is not None:
+            raise
+        fall_back_to_interpreted(exc)
+        return None
+
+    last_report = [time.perf_counter()]
+
+    def tick(k: int, n: int) -> None:
+        check_interrupt()
+        now = time.perf_counter()
+        if opts.progress is not None and now - last_report[0] > PROGRESS_EVERY_S:
+            last_report[0] = now
+            opts.progress(k / opts.control_rate, opts.duration)
+
+    return loop.run(
+        xi0=xi0,
+        x0=x0,
+        xi_ctrl0=xi_ctrl0,
+        p_plant=p_plant,
+        opts=opts,
+        rng=rng,
+        direction=direction,
+        tick=tick,
     )

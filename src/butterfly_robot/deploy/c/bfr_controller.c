@@ -18,6 +18,16 @@
 #define MAX_COUNTS 9007199254740992.0 /* 2^53: beyond it counts are not integers */
 #define NEWTON_ITER 60
 
+/* The package's realistic-loop simulator builds this file with
+ * BFR_SIMULATE_PACKAGE_LOOP defined, to reproduce its Python loop, which has no safe
+ * state: faults are still reported in the status, but the torque law stays on. An
+ * exported controller never defines it. */
+#ifdef BFR_SIMULATE_PACKAGE_LOOP
+#define SAFE_STATE_FAULTS 0
+#else
+#define SAFE_STATE_FAULTS BFR_FAULTS
+#endif
+
 static const double control_params[BFR_NP + 1] = BFR_CONTROL_PARAMS;
 static const double p0_diag[NX] = BFR_P0_DIAG;
 static const double launch_xi[4] = BFR_LAUNCH_XI;
@@ -260,7 +270,7 @@ int bfr_step(bfr_context *ctx, double t_s, double encoder_counts,
     }
     /* Offset-free: the plant receives u + d, so command u - d_hat. */
     if (BFR_NX == 5) u = u - ctx->x[BFR_NX - 1];
-    if (ctx->faults & BFR_FAULTS) u = BFR_SAFE_TORQUE_NM;
+    if (ctx->faults & SAFE_STATE_FAULTS) u = BFR_SAFE_TORQUE_NM;
     if (!isfinite(u)) u = 0.0;
     if (u > BFR_TORQUE_LIMIT_NM) {
         u = BFR_TORQUE_LIMIT_NM;

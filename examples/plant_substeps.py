@@ -1,0 +1,100 @@
+"""How many RK4 substeps the realistic loop's plant and its observer need.
+
+Runs the recommended motion of the default robot in the realistic loop for 20 s
+(+5 % mismatch on ball mass, frame inertia and ball radius, 2 mN m axle friction),
+then, at every 10th control period of that run, takes one period of RK4 from the
+stored state with the torque the controller held, in 1, 2 and 4 substeps, against 32
+substeps. It prints the largest local error per period of each state, and what 20 000
+periods would add up to if every error had the same sign. The plant uses
+``PLANT_SUBSTEPS`` of ``butterfly_robot.simulation.closed_loop``, the observer's
+prediction ``FILTER_SUBSTEPS`` of ``butterfly_robot.control.observer``; the observer's
+process noise per period is printed beside them.
+
+    python examples/plant_substeps.py
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from butterfly_robot.compiled import compile_function
+from butterfly_robot.config import load_config
+from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.control.observer import process_noise, rk4_step_function
+from butterfly_robot.simulation import on_constraint
+from butterfly_robot.simulation._plant import plant_functions
+from butterfly_robot.simulation.closed_loop import (
+    FRICTION_SMOOTHING,
+    Mismatch,
+    loop_options,
+    simulate_closed_loop,
+)
+
+CONFIG = Path(__file__).with_name("recommended_defaults.toml")
+SUBSTEPS = (1, 2, 4)
+REFERENCE = 32
+EVERY = 10
+
+
+def main() -> None:
+    cfg = load_config(CONFIG)
+    stab = stabilizer_from_config(cfg, control_rate=1000.0)
+    x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    mm = Mismatch(0.05, 0.05, 0.05)
+    opts = loop_options(
+        cfg.loop,
+        realistic=True,
+        duration=20.0,
+        mu=0.6,
+        mismatch=mm,
+        sample_dt=1e-3,
+        record_measurements=True,
+    )
+    res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
+    torque = res.measurements.torque
+    h = 1.0 / opts.control_rate
+    rp = stab.robot.params
+    nominal = stab.robot.dynamics
+    print(f"run: {res.status}, {len(torque)} periods of {h * 1e3:g} ms")
+
+    def plant_step(n: int):
+        pf = plant_functions(rp.shape, rp.gravity, h, n, FRICTION_SMOOTHING)
+        return pf, compile_function(pf.step)
+
+    pf_ref, ref = plant_step(REFERENCE)
+    p = pf_ref.parameters(mm.parameters(rp), opts.coulomb, opts.coulomb_backward, opts.viscous)
+    plant = {n: plant_step(n)[1] for n in SUBSTEPS}
+    filt = {n: compile_function(rk4_step_function(nominal, h, n)) for n in (*SUBSTEPS, REFERENCE)}
+    err_plant = {n: np.zeros(4) for n in SUBSTEPS}
+    err_filter = {n: np.zeros(4) for n in SUBSTEPS}
+    for i in range(0, len(torque), EVERY):
+        u = float(torque[i])
+        xi = pf_ref.internal_state(res.states[i], p, nominal.geometry)
+        want = ref(xi, u, p)[0]
+        xi_n = nominal.to_internal(res.states[i])
+        want_f = filt[REFERENCE](xi_n, u)[0]
+        for n in SUBSTEPS:
+            err_plant[n] = np.maximum(err_plant[n], np.abs(plant[n](xi, u, p)[0] - want))
+            err_filter[n] = np.maximum(err_filter[n], np.abs(filt[n](xi_n, u)[0] - want_f))
+    names = "theta (rad), phi (rad), theta_dot (rad/s), varphi_dot (rad/s)"
+    print(f"largest error of one period against {REFERENCE} substeps: {names}")
+    for label, errs in (("plant", err_plant), ("observer", err_filter)):
+        for n in SUBSTEPS:
+            e = errs[n]
+            print(
+                f"  {label:<8} {n} substep(s): "
+                + ", ".join(f"{v:.2g}" for v in e)
+                + f"; 20 000 periods at most {20_000 * e[3]:.2g} rad/s on varphi_dot"
+            )
+    q = process_noise(h, opts.observer_settings())
+    print(
+        f"observer process noise per period: {math.sqrt(q[0]):.2g} rad, "
+        f"{math.sqrt(q[2]):.2g} rad/s (std)"
+    )
+
+
+if __name__ == "__main__":
+    main()
