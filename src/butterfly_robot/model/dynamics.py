@@ -364,7 +364,9 @@ class Dynamics:
         return self._matrices(x)[3]
 
     def _outputs(self, x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, ...]:
-        xi = self.to_internal(x)
+        return self._outputs_internal(self.to_internal(x), u)
+
+    def _outputs_internal(self, xi: FloatArray, u: ArrayLike) -> tuple[FloatArray, ...]:
         lead = xi.shape[:-1]
         uu = np.broadcast_to(np.asarray(u, dtype=float), lead).reshape(1, -1)
         outs = self.f_outputs(self._columns(xi), uu)
@@ -388,6 +390,14 @@ class Dynamics:
         ``|F_s| <= mu F_n``.
         """
         out = self._outputs(x, u)
+        return out[2], out[3]
+
+    def constraint_forces_internal(
+        self, xi: ArrayLike, u: ArrayLike = 0.0
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`constraint_forces` at internal states ``(theta, phi, theta_dot,
+        varphi_dot)``, without inverting ``varphi = g(phi)``."""
+        out = self._outputs_internal(_as_states(xi, "xi"), u)
         return out[2], out[3]
 
     def ball_spin(self, x: ArrayLike) -> FloatArray:

@@ -161,8 +161,7 @@ def plant_margins(
     theta_dot = np.tile(c["Theta_prime"], k) * vd
     xi = np.stack([theta, np.tile(phi, k), theta_dot, vd], axis=1)
     u = reduced.feedforward_internal(xi)
-    x = np.stack([theta, np.tile(c["varphi"], k), theta_dot, vd], axis=1)
-    fn, fs = reduced.dynamics.constraint_forces(x, u)
+    fn, fs = reduced.dynamics.constraint_forces_internal(xi, u)
     n = phi.size
     for j, i in enumerate(rolling):
         sl = slice(j * n, (j + 1) * n)
