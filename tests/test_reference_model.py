@@ -66,7 +66,8 @@ def test_reference_stabilizing_torque_matches_the_controller():
 
 @pytest.mark.slow
 def test_bench_cli_json(capsys):
-    """The whole bench command (about 20 s: it builds and times every route)."""
+    """The whole bench command (about 45 s: it builds and times every route, and the
+    second issue's targets with a 200-run realistic study)."""
     argv = [
         "bench",
         "--json",
@@ -83,6 +84,12 @@ def test_bench_cli_json(capsys):
     assert data["open_loop_5s_ms"]["first_period_agreement_rad"] < 1e-4
     assert data["rhs_us"]["package"] > 0 and data["rhs_us"]["reference"] > 0
     assert data["batch"]["runs"] == 2 and data["batch"]["success_rate"] == 1.0
+    # The second issue's targets: each measured, with its limit and whether it is met
+    # (not asserted: times are the machine's).
+    names = [t["name"] for t in data["targets"]]
+    assert "realistic 20 s run, loop only" in names and "plan, warm process" in names
+    for t in data["targets"]:
+        assert t["measured"] > 0 and t["met"] == (t["measured"] <= t["limit"]), t
 
 
 def test_the_reference_ships_with_the_package():

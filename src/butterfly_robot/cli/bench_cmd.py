@@ -20,6 +20,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         progress=lambda s: print(f"bench: {s}", file=sys.stderr, flush=True),
         reference_stabilized=not args.skip_reference_stabilized,
         exported_steps=args.exported_steps,
+        targets=not args.skip_targets,
+        heavy_targets=args.with_reproduce,
     )
     if args.json:
         print_json(res)
@@ -60,6 +62,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print("interpreted: CasADi VM + SciPy; native: compiled C; ratio: reference / native")
     agree = res["open_loop_5s_ms"]["first_period_agreement_rad"]
     print(f"package and reference agree to {agree:.2g} rad over the first period")
+    if res.get("targets"):
+        from butterfly_robot.perf.targets import Target, targets_table
+
+        print("targets of the second performance issue:")
+        found = [Target(**{k: v for k, v in t.items() if k != "met"}) for t in res["targets"]]
+        for line in targets_table(found):
+            print("  " + line)
     return 0
 
 
@@ -80,6 +89,16 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         default=1_000_000,
         metavar="N",
         help="time N steps of the exported C controller (default 10^6; 0 skips)",
+    )
+    p.add_argument(
+        "--skip-targets",
+        action="store_true",
+        help="skip the second issue's targets (start-up, plan, realistic loop and study)",
+    )
+    p.add_argument(
+        "--with-reproduce",
+        action="store_true",
+        help="also time the designs and a full reproduce (minutes)",
     )
     p.add_argument("--repeats", type=int, default=3, help="repeats per measurement (median)")
     p.set_defaults(func=_cmd_bench)

@@ -81,6 +81,8 @@ def run_bench(
     *,
     reference_stabilized: bool = True,
     exported_steps: int = 1_000_000,
+    targets: bool = True,
+    heavy_targets: bool = False,
 ) -> dict[str, Any]:
     """Measure the package and the reference on the same work (see ``docs/performance.md``).
 
@@ -95,6 +97,10 @@ def run_bench(
     exported_steps : int
         Steps of the exported C controller to time (0: skip;
         :func:`butterfly_robot.deploy.bench.bench_exported_step`).
+    targets, heavy_targets : bool
+        Measure the second performance issue's targets
+        (:func:`butterfly_robot.perf.targets.measure_targets`); ``heavy_targets`` adds
+        the designs and a full ``reproduce``.
     """
     from butterfly_robot import Robot, SineVHC
     from butterfly_robot.config import RobotConfig
@@ -226,6 +232,11 @@ def run_bench(
 
         say(f"exported C controller: {exported_steps} steps")
         result["exported_step"] = bench_exported_step(load_config(None), steps=exported_steps)
+    if targets:
+        from butterfly_robot.perf.targets import measure_targets
+
+        found = measure_targets(repeats, heavy=heavy_targets, progress=say)
+        result["targets"] = [t.to_dict() for t in found]
     return result
 
 
