@@ -140,3 +140,20 @@ def test_a_zero_evaluation_budget_is_refused(robot, capsys):
         design_vhc(robot.dynamics, "sine", "friction", max_evaluations=0)
     assert main(["design-vhc", "--max-evaluations", "0"]) == 2
     assert main(["design-vhc", "--weights", "1", "nan", "1"]) == 2
+
+
+def test_parallel_cobyla_starts_give_the_serial_design(robot):
+    """The COBYLA starts as tasks in worker processes, each with its own cache: the
+    same end point, objective and evaluation count as one process."""
+    from butterfly_robot.planning.robust import MismatchSet
+
+    kw = {
+        "starts": [np.array([0.25]), np.array([0.4])],
+        "max_evaluations": 12,
+        "robust": MismatchSet(0.05, 0.0, 0.0, 0.0, samples=0),
+    }
+    serial = design_vhc(robot.dynamics, "sine", "friction", **kw)
+    parallel = design_vhc(robot.dynamics, "sine", "friction", parallel=True, **kw)
+    assert serial.vhc == parallel.vhc and serial.launch_speed == parallel.launch_speed
+    assert serial.value == parallel.value and serial.metrics == parallel.metrics
+    assert serial.evaluations == parallel.evaluations and serial.message == parallel.message

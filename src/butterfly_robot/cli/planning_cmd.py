@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from butterfly_robot.cli._cluster import add_cluster_arguments
 from butterfly_robot.cli._output import print_json
 from butterfly_robot.errors import ConfigError
 
@@ -133,16 +134,23 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
         pattern=not args.no_pattern,
         weights=(args.weights[0], args.weights[1], args.weights[2]),
     )
-    res = design_vhc(
-        Robot(cfg.params).dynamics,
-        args.family,
-        args.objective,
-        cons,
-        harmonics=args.harmonics,
-        max_evaluations=args.max_evaluations,
-        robust=robust,
-        progress=_design_progress if robust is not None and not args.json else None,
-    )
+    from butterfly_robot.cluster import ClusterSettings, study_executor
+
+    # The COBYLA runs go to the workers (a local process pool by default); the result
+    # is the serial one.
+    with study_executor(ClusterSettings(args.scheduler, args.workers)) as executor:
+        res = design_vhc(
+            Robot(cfg.params).dynamics,
+            args.family,
+            args.objective,
+            cons,
+            harmonics=args.harmonics,
+            max_evaluations=args.max_evaluations,
+            robust=robust,
+            progress=_design_progress if robust is not None and not args.json else None,
+            parallel=True,
+            executor=executor,
+        )
     if robust is not None and not args.json:
         print(file=sys.stderr)  # end the progress line
     data = res.to_dict()
@@ -263,5 +271,6 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         metavar="N",
         help="random plants besides the nominal one and the 16 corners (default 4)",
     )
+    add_cluster_arguments(p)
     p.add_argument("--export", metavar="FILE", help="write the found VHC and launch as TOML")
     p.set_defaults(func=_cmd_design_vhc)

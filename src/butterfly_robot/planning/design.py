@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -287,6 +288,159 @@ def _constraint_values(m: dict[str, float], cons: DesignConstraints) -> list[flo
     return vals
 
 
+class _Problem:
+    """The design's metrics, objective and constraints at ``z = (coefficients,
+    launch speed)``, with a cache of the metrics (explicit state of one search)."""
+
+    def __init__(
+        self,
+        dynamics: Dynamics,
+        family: str,
+        harmonics: int,
+        objective: str,
+        cons: DesignConstraints,
+        robust: MismatchSet | None,
+        progress: Callable[[int], None] | None = None,
+    ) -> None:
+        p, custom, x0, build = _family(family, harmonics)
+        self.family, self.harmonics = family, harmonics
+        self.x0, self.build = x0, build
+        self.base = ReducedDynamics(dynamics, custom, parameters=p)
+        self.n = x0.size
+        self.objective, self.cons, self.robust, self.progress = objective, cons, robust, progress
+        self.cache: dict[tuple[float, ...], dict[str, float]] = {}
+        self.plant_bases: list[ReducedDynamics] = []
+        if robust is not None:
+            from butterfly_robot.model.robot import Robot
+
+            self.plant_bases = [
+                ReducedDynamics(Robot(pp).dynamics, custom, parameters=p)
+                for pp in robust.plants(dynamics.params)
+            ]
+        ncons = len(_constraint_names(cons, True))
+        self.cobyla_constraints = [
+            {
+                "type": "ineq",
+                "fun": (
+                    lambda z, i=i: _padded(_constraint_values(self.metrics_at(z), cons), ncons)[i]
+                ),
+            }
+            for i in range(ncons)
+        ]
+
+    def _robust_metrics(self, z: FloatArray, rset: MismatchSet) -> dict[str, float]:
+        n, e = self.n, rset.launch_error
+        launches = [float(z[n]), float(z[n]) * (1 - e), float(z[n]) * (1 + e)]
+        per_plant = [plant_margins(b.with_parameters(z[:n]), launches) for b in self.plant_bases]
+        m = worst_case([mm for pm in per_plant for mm in pm])
+        if m["alpha_min"] > 0 and self.cons.pattern:
+            m["pattern"] = float(
+                _thesis_pattern(find_equilibria(self.base.with_parameters(z[:n]), 0.0))
+            )
+        return m
+
+    def metrics_at(self, z: FloatArray) -> dict[str, float]:
+        key = tuple(np.round(z, 12))
+        if key not in self.cache:
+            if self.robust is None:
+                self.cache[key] = evaluate_design(
+                    self.base.with_parameters(z[: self.n]), float(z[self.n])
+                )[0]
+            else:
+                self.cache[key] = self._robust_metrics(z, self.robust)
+            if self.progress is not None:
+                self.progress(len(self.cache))
+        return self.cache[key]
+
+    def fun(self, z: FloatArray) -> float:
+        # Penalize the objective outside the region with an orbit so COBYLA's merit
+        # stays finite.
+        m = self.metrics_at(z)
+        if "friction" not in m or not math.isfinite(m["friction"]):
+            return 10.0
+        return _objective_value(self.objective, m, self.cons.weights)
+
+    def scan(self, s: FloatArray) -> list[tuple[bool, float, FloatArray]]:
+        """The coarse scan at coefficients ``s``: ``(feasible, value, z)`` at each launch
+        margin above the minimal launch speed (``value`` is the objective if feasible,
+        the largest violation otherwise)."""
+        if self.robust is None:
+            vmin = minimal_launch_speed(self.base.with_parameters(s), 0.0)
+        else:
+            # The slowest launch of the slowest-to-start plant must still roll (a launch
+            # at rest never rolls: only the plant's own metrics are computed).
+            worst = max(
+                plant_margins(b.with_parameters(s), [0.0])[0].get("min_launch_speed", 0.0)
+                for b in self.plant_bases
+            )
+            vmin = worst / (1 - self.robust.launch_error)
+        out = []
+        for margin in LAUNCH_MARGINS:
+            zc = np.append(s, vmin + margin)
+            vals_c = _constraint_values(self.metrics_at(zc), self.cons)
+            ok_c = all(v >= 0 for v in vals_c)
+            out.append((ok_c, self.fun(zc) if ok_c else -min(vals_c), zc))
+        return out
+
+    def cobyla(self, z0: FloatArray, max_evaluations: int) -> tuple[FloatArray, int, str]:
+        """COBYLA from ``z0``: its end point, status and message."""
+        res = minimize(
+            self.fun,
+            z0,
+            method="COBYLA",
+            constraints=self.cobyla_constraints,
+            options={"maxiter": max_evaluations, "rhobeg": 0.05, "tol": 1e-7},
+        )
+        return np.asarray(res.x, dtype=float), int(res.status), str(res.message)
+
+
+# The problem a worker process builds once for the tasks of one design (the plants'
+# models take a second or two to build).
+_WORKER_PROBLEM: list[tuple[tuple[Any, ...], _Problem]] = []
+
+
+def _design_task(key: tuple[Any, ...], method: str, args: tuple[Any, ...]) -> tuple[Any, Any]:
+    """``problem.<method>(*args)`` in a worker and the metrics it computed."""
+    from butterfly_robot.model.robot import Robot
+
+    if not _WORKER_PROBLEM or _WORKER_PROBLEM[0][0] != key:
+        params, family, harmonics, objective, cons, robust = key
+        prob = _Problem(Robot(params).dynamics, family, harmonics, objective, cons, robust)
+        _WORKER_PROBLEM[:] = [(key, prob)]
+    prob = _WORKER_PROBLEM[0][1]
+    before = set(prob.cache)
+    out = getattr(prob, method)(*args)
+    return out, {k: v for k, v in prob.cache.items() if k not in before}
+
+
+def _in_tasks(
+    prob: _Problem,
+    dynamics: Dynamics,
+    method: str,
+    calls: list[Any],
+    executor: Executor | None,
+) -> list[Any]:
+    """``prob.<method>`` for each of ``calls`` (one argument or a tuple of them) as tasks
+    (:func:`butterfly_robot.cluster.run_tasks`); their metrics join ``prob``'s cache."""
+    from butterfly_robot.cluster import run_tasks
+
+    key = (dynamics.params, prob.family, prob.harmonics, prob.objective, prob.cons, prob.robust)
+    tasks = [(key, method, c if isinstance(c, tuple) else (c,)) for c in calls]
+    out = run_tasks(_design_task, tasks, executor=executor)
+    if out.lost:
+        raise RuntimeError(
+            f"{len(out.lost)} of the design's {len(tasks)} tasks lost their worker every "
+            "time they ran; run the design in one process (parallel=False)"
+        )
+    results = []
+    for res, new in out.results:
+        prob.cache.update({k: v for k, v in new.items() if k not in prob.cache})
+        results.append(res)
+    if prob.progress is not None:
+        prob.progress(len(prob.cache))
+    return results
+
+
 def design_vhc(
     dynamics: Dynamics,
     family: str = "sine",
@@ -298,6 +452,8 @@ def design_vhc(
     max_evaluations: int = 300,
     robust: MismatchSet | None = None,
     progress: Callable[[int], None] | None = None,
+    parallel: bool = False,
+    executor: Executor | None = None,
 ) -> DesignResult:
     """Optimize a VHC family and the launch speed for ``objective`` under ``constraints``.
 
@@ -313,6 +469,12 @@ def design_vhc(
     ``launch_error``): the objective is the worst plant's, and each constraint must
     hold on every plant (:func:`~butterfly_robot.planning.robust.plant_margins`).
     ``progress(evaluations)`` is called after each new evaluation.
+
+    With ``parallel=True`` the COBYLA runs go to ``executor`` (default a local process
+    pool; :func:`butterfly_robot.cluster.run_tasks`), one task each. Every task
+    evaluates its own candidates; their caches are merged afterwards, so the result,
+    its evaluation count included, is the serial one (progress then only counts the
+    scan and the merge).
 
     Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
     and a message that names the violated constraints, not with an exception.
@@ -330,92 +492,30 @@ def design_vhc(
         "harmonics", harmonics, lo=1, hi=8, error=ValueError, label="`harmonics` (--harmonics)"
     )
     cons = constraints if constraints is not None else DesignConstraints()
-    p, custom, x0, build = _family(family, harmonics)
+    prob = _Problem(dynamics, family, harmonics, objective, cons, robust, progress)
+    n, base, build, cache = prob.n, prob.base, prob.build, prob.cache
+    metrics_at, fun = prob.metrics_at, prob.fun
     if starts is None:
-        starts = [x0 * s for s in np.linspace(0.2, 2.0, 8)]
-    base = ReducedDynamics(dynamics, custom, parameters=p)
-    n = x0.size
-    cache: dict[tuple[float, ...], dict[str, float]] = {}
-
-    plant_bases = []
-    if robust is not None:
-        from butterfly_robot.model.robot import Robot
-
-        plant_bases = [
-            ReducedDynamics(Robot(pp).dynamics, custom, parameters=p)
-            for pp in robust.plants(dynamics.params)
-        ]
-
-    def robust_metrics(z: FloatArray, rset: MismatchSet) -> dict[str, float]:
-        e = rset.launch_error
-        launches = [float(z[n]), float(z[n]) * (1 - e), float(z[n]) * (1 + e)]
-        per_plant = [plant_margins(b.with_parameters(z[:n]), launches) for b in plant_bases]
-        m = worst_case([mm for pm in per_plant for mm in pm])
-        if m["alpha_min"] > 0 and cons.pattern:
-            m["pattern"] = float(_thesis_pattern(find_equilibria(base.with_parameters(z[:n]), 0.0)))
-        return m
-
-    def metrics_at(z: FloatArray) -> dict[str, float]:
-        key = tuple(np.round(z, 12))
-        if key not in cache:
-            if robust is None:
-                cache[key] = evaluate_design(base.with_parameters(z[:n]), float(z[n]))[0]
-            else:
-                cache[key] = robust_metrics(z, robust)
-            if progress is not None:
-                progress(len(cache))
-        return cache[key]
-
-    # Penalize the objective outside the region with an orbit so COBYLA's merit stays finite.
-    def fun(z: FloatArray) -> float:
-        m = metrics_at(z)
-        if "friction" not in m or not math.isfinite(m["friction"]):
-            return 10.0
-        return _objective_value(objective, m, cons.weights)
-
-    ncons = len(_constraint_names(cons, True))
-    cobyla_cons = [
-        {
-            "type": "ineq",
-            "fun": (lambda z, i=i: _padded(_constraint_values(metrics_at(z), cons), ncons)[i]),
-        }
-        for i in range(ncons)
-    ]
-    scan: list[tuple[bool, float, FloatArray]] = []
-    for s in starts:
-        s = np.asarray(s, dtype=float)
-        if robust is None:
-            vmin = minimal_launch_speed(base.with_parameters(s), 0.0)
-        else:
-            # The slowest launch of the slowest-to-start plant must still roll (a launch
-            # at rest never rolls: only the plant's own metrics are computed).
-            worst = max(
-                plant_margins(b.with_parameters(s), [0.0])[0].get("min_launch_speed", 0.0)
-                for b in plant_bases
-            )
-            vmin = worst / (1 - robust.launch_error)
-        for margin in LAUNCH_MARGINS:
-            zc = np.append(s, vmin + margin)
-            vals_c = _constraint_values(metrics_at(zc), cons)
-            ok_c = all(v >= 0 for v in vals_c)
-            scan.append((ok_c, fun(zc) if ok_c else -min(vals_c), zc))
+        starts = [prob.x0 * s for s in np.linspace(0.2, 2.0, 8)]
+    starts = [np.asarray(s, dtype=float) for s in starts]
+    if parallel and len(starts) > 1:
+        scan = [e for part in _in_tasks(prob, dynamics, "scan", starts, executor) for e in part]
+    else:
+        scan = [e for s in starts for e in prob.scan(s)]
     scan.sort(key=lambda e: (not e[0], e[1]))
+    firsts = [(z0, max_evaluations) for _, _, z0 in scan[:COBYLA_STARTS]]
+    if parallel and len(firsts) > 1:
+        ends = _in_tasks(prob, dynamics, "cobyla", firsts, executor)
+    else:
+        ends = [prob.cobyla(*a) for a in firsts]
     best: tuple[float, FloatArray, str, bool] | None = None
     z = scan[0][2]
-    for _, _, z0 in scan[:COBYLA_STARTS]:
-        res = minimize(
-            fun,
-            z0,
-            method="COBYLA",
-            constraints=cobyla_cons,
-            options={"maxiter": max_evaluations, "rhobeg": 0.05, "tol": 1e-7},
-        )
-        zs = np.asarray(res.x, dtype=float)
+    for zs, status, message in ends:
         ms = metrics_at(zs)
         ok = all(v >= -1e-6 for v in _constraint_values(ms, cons)) and "friction" in ms
         if ok and (best is None or fun(zs) < best[0]):
             # COBYLA's status 2: it used its whole budget before reaching its tolerance.
-            best = (fun(zs), zs, str(res.message), int(res.status) != 2)
+            best = (fun(zs), zs, message, status != 2)
         z = zs if best is None else best[1]
     m = metrics_at(z)
     vals = _constraint_values(m, cons)

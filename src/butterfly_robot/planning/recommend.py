@@ -13,6 +13,7 @@ least friction need on the worst plant (:func:`~butterfly_robot.planning.design.
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -67,6 +68,8 @@ def recommend_motion(
     max_evaluations: int = RECOMMEND_DEFAULTS["max_evaluations"],
     starts: list[Any] | None = None,
     progress: Callable[[int], None] | None = None,
+    parallel: bool = False,
+    executor: Executor | None = None,
 ) -> RecommendedMotion:
     """Design the motion the package recommends for ``config``'s robot (module doc).
 
@@ -81,6 +84,8 @@ def recommend_motion(
         COBYLA iterations per start; a design that stops on it is ``converged=False``.
     starts : list of ndarray, optional
         Start points of the family's coefficients (default: ``design_vhc``'s scan).
+    parallel, executor
+        Run the COBYLA starts as parallel tasks (``design_vhc``); the same result.
     """
     if not 0.0 < torque_fraction <= 1.0:
         raise ValueError(f"`torque_fraction` must be in (0, 1], got {torque_fraction!r}")
@@ -103,6 +108,8 @@ def recommend_motion(
         starts=starts,
         robust=robust,
         progress=progress,
+        parallel=parallel,
+        executor=executor,
     )
     found = None
     if res.success and res.vhc is not None:

@@ -221,7 +221,8 @@ def run_study(
 ) -> Study:
     """Run every step of the study for ``config``; ``quick`` shortens the runs.
 
-    ``executor`` runs the Monte-Carlos (default: a local process pool; see
+    ``executor`` runs the Monte-Carlos and the design's COBYLA starts (default: a local
+    process pool; see
     :func:`butterfly_robot.cluster.study_executor`); the result does not depend on it.
     """
     timings: dict[str, float] = {}
@@ -319,7 +320,7 @@ def run_study(
             starts=[np.array([QUICK_DESIGN_START])],
         )
     else:
-        rec = recommend_motion(config)
+        rec = recommend_motion(config, parallel=True, executor=executor)
     rec_stab = rec_realistic = rec_orbit = None
     rec_robust = None
     if rec.config is not None:
