@@ -76,8 +76,8 @@ MAX_SAMPLES = 1e6
 #: Default acceleration uncertainty of the observer (rad/s^2). From 30-run realistic
 #: studies of examples/robust_orbit.toml with ``[loop] observer_sigma_acc`` set
 #: (``butterfly-robot robustness --runs 30 --theta-error 0.05 --speed-error 0.1``,
-#: disturbance estimate on): held in 1/30 runs at 0.5, 14/30 at 0.1 and at 0.05, 16/30
-#: at 0.01 (docs/decisions.md, the observer).
+#: disturbance estimate on): held in 1/30 runs at 0.5, 13/30 at 0.1, 14/30 at 0.05,
+#: 16/30 at 0.01 (docs/decisions.md, the observer).
 SIGMA_ACC = 0.05
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
