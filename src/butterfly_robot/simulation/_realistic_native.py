@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,8 +75,9 @@ class _Record(ctypes.Structure):
 
 @dataclass(frozen=True)
 class NativeRun:
-    """What one native run returns: the stored series, how it ended and, with
-    ``record_measurements``, the per-tick log (``log_*``, NaN where not reached)."""
+    """What one native run returns: the stored series, how it ended, with
+    ``record_measurements`` the per-tick log (``log_*``, NaN where not reached), and
+    the loop's wall time (s, without building or loading the library)."""
 
     result: str
     ticks: int
@@ -91,6 +93,7 @@ class NativeRun:
     friction_force: FloatArray
     energy: FloatArray
     log: dict[str, FloatArray] | None
+    wall_time: float
 
 
 def package_controller_files(robot: Any, controller: Any, opts: Any) -> dict[str, bytes]:
@@ -232,6 +235,7 @@ class NativeLoop:
         self._lib.bfr_sim_init(
             sim, *(a.ctypes.data_as(_DP) for a in keep), None if ctrl is None else vec(ctrl)
         )
+        start = time.perf_counter()
         k_stop = 0
         while True:
             k_stop = min(k_stop + CHUNK_TICKS, n_steps + 1)
@@ -244,6 +248,7 @@ class NativeLoop:
                 break
             if tick is not None:
                 tick(k_stop, n_steps)
+        wall = time.perf_counter() - start
         k_end, event_t = ctypes.c_long(), ctypes.c_double()
         event_state = np.zeros(4)
         rolled, seen = ctypes.c_int(), ctypes.c_int()
@@ -276,6 +281,7 @@ class NativeLoop:
             friction_force=series["fs"][:n].copy(),
             energy=series["energy"][:n].copy(),
             log=log,
+            wall_time=wall,
         )
 
 

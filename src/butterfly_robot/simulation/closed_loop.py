@@ -674,7 +674,8 @@ def _simulate_closed_loop(
         states[:, 1] = np.array(rec.varphi)
         u_arr, fn_arr, fs_arr = np.array(rec.u), np.array(rec.fn), np.array(rec.fs)
         e_arr = np.array(rec.energy)
-    wall = time.perf_counter() - start
+    # The loop only: the compiled loop's own clock leaves out generating its library.
+    wall = time.perf_counter() - start if run is None else run.wall_time
     # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
     finite = np.all(np.isfinite(states), axis=1)
     x_perp = np.full((len(states), 3), math.nan)
