@@ -165,26 +165,26 @@ def _heavy_targets(say: Callable[[str], None]) -> list[Target]:
     out = []
     say("targets: one sine-family design")
     start = time.perf_counter()
-    design_vhc(Robot().dynamics, "sine", "friction")
+    design_vhc(Robot().dynamics, "sine", "friction", parallel=True)
     out.append(
         Target(
             "sine-family design",
             5.0,
             time.perf_counter() - start,
             "s",
-            "design_vhc(family='sine', objective='friction')",
+            "design_vhc(family='sine', objective='friction', parallel=True): design-vhc",
         )
     )
     say("targets: the robust design")
     start = time.perf_counter()
-    recommend_motion(RobotConfig())
+    recommend_motion(RobotConfig(), parallel=True)
     out.append(
         Target(
             "robust design",
             60.0,
             time.perf_counter() - start,
             "s",
-            "recommend_motion(RobotConfig()) (design-vhc --robust)",
+            "recommend_motion(RobotConfig(), parallel=True): design-vhc --robust",
         )
     )
     say("targets: full reproduce (a minute or more)")
