@@ -94,7 +94,8 @@ int bfr_sim_init(bfr_sim *s, const double xi0[4], const double x0[4], const doub
 {
     int rc, i;
     memset(s, 0, sizeof *s);
-    rc = bfr_init(&s->ctl, x0);
+    /* With the caller's estimate, bfr_init need not invert varphi (nothing to fail). */
+    rc = bfr_init(&s->ctl, xi_ctrl0 != NULL ? NULL : x0);
     for (i = 0; i < 4; ++i) {
         s->xi[i] = xi0[i];
         if (xi_ctrl0 != NULL) s->ctl.x[i] = xi_ctrl0[i];
