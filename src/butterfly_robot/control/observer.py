@@ -189,7 +189,7 @@ def ekf_functions(
     xn, f = step(x, u)
     q = ca.diag(ca.DM(process_noise(h, settings)))
     pn = ca.mtimes(ca.mtimes(f, p), f.T) + q
-    predict = ca.Function(prefix + "ekf_predict", [x, p, u], [xn, ca.densify(pn)])
+    predict = sx_function(prefix + "ekf_predict", [x, p, u], [xn, ca.densify(pn)])
     hr = ca.SX.sym("h", n)
     innov = ca.SX.sym("innov")
     r = ca.SX.sym("r")
@@ -197,7 +197,7 @@ def ekf_functions(
     k = ph / (ca.dot(hr, ph) + r)
     ikh = ca.SX.eye(n) - ca.mtimes(k, hr.T)
     pu = ca.mtimes(ca.mtimes(ikh, p), ikh.T) + r * ca.mtimes(k, k.T)
-    update = ca.Function(
+    update = sx_function(
         prefix + "ekf_update", [x, p, hr, innov, r], [ca.densify(x + k * innov), ca.densify(pu)]
     )
     return predict, update
