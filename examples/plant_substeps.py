@@ -39,7 +39,8 @@ REFERENCE = 32
 EVERY = 10
 
 
-def main() -> None:
+def main(duration: float = 20.0, every: int = EVERY) -> dict[str, dict[int, np.ndarray]]:
+    """Largest local error per period, ``{"plant" | "observer": {substeps: (4,)}}``."""
     cfg = load_config(CONFIG)
     stab = stabilizer_from_config(cfg, control_rate=1000.0)
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
@@ -47,7 +48,7 @@ def main() -> None:
     opts = loop_options(
         cfg.loop,
         realistic=True,
-        duration=20.0,
+        duration=duration,
         mu=0.6,
         mismatch=mm,
         sample_dt=1e-3,
@@ -70,7 +71,7 @@ def main() -> None:
     filt = {n: compile_function(rk4_step_function(nominal, h, n)) for n in (*SUBSTEPS, REFERENCE)}
     err_plant = {n: np.zeros(4) for n in SUBSTEPS}
     err_filter = {n: np.zeros(4) for n in SUBSTEPS}
-    for i in range(0, len(torque), EVERY):
+    for i in range(0, len(torque), every):
         u = float(torque[i])
         xi = pf_ref.internal_state(res.states[i], p, nominal.geometry)
         want = ref(xi, u, p)[0]
@@ -94,6 +95,7 @@ def main() -> None:
         f"observer process noise per period: {math.sqrt(q[0]):.2g} rad, "
         f"{math.sqrt(q[2]):.2g} rad/s (std)"
     )
+    return {"plant": err_plant, "observer": err_filter}
 
 
 if __name__ == "__main__":

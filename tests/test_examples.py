@@ -51,3 +51,18 @@ def test_hold_budget_radius_is_unmatched(capsys):
     assert out[0.01][2] < 0.5 * out[1.0][2]
     assert all(v[0] < 0.05 for v in out.values())
     assert "true state, +5 % radius" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_plant_substeps_fourth_order_and_the_chosen_counts_are_small(capsys):
+    """RK4's local error falls by about 2^5 per halving of the substep (at least 8 times,
+    measured 16 on varphi_dot, where the friction's tanh is least smooth), and the
+    substeps the loop uses err far below the hold tolerance of 0.1 rad/s even if every
+    period of a 20 s run erred the same way."""
+    from butterfly_robot.control.observer import FILTER_SUBSTEPS
+    from butterfly_robot.simulation.closed_loop import PLANT_SUBSTEPS
+
+    err = load("plant_substeps").main(duration=5.0, every=50)
+    for errs, chosen in ((err["plant"], PLANT_SUBSTEPS), (err["observer"], FILTER_SUBSTEPS)):
+        assert errs[1][3] > 8 * errs[2][3] > 64 * errs[4][3] > 0
+        assert 20_000 * errs[chosen][3] < 0.01 * 0.1
