@@ -129,6 +129,14 @@ def plant_margins(
     ``peak_speed``, ``friction``, ``torque``, ``normal_force_min``, ``period``); the
     peaks are the largest grid values.
     """
+    speeds = [float(v) for v in launch_speeds]
+    # Equal launches (a zero launch error) have equal metrics: compute each once. The
+    # sign is part of the key, so that -0.0 is not 0.0.
+    keys = [(v, math.copysign(1.0, v)) for v in speeds]
+    unique = list(dict.fromkeys(keys))
+    if len(unique) < len(keys):
+        once = plant_margins(reduced, [v for v, _ in unique], points)
+        return [dict(once[unique.index(k)]) for k in keys]
     geo = reduced.dynamics.geometry
     phi0 = float(geo.phi_from_varphi(0.0))
     phi_end = float(geo.phi_from_varphi(reduced.period))
@@ -137,7 +145,7 @@ def plant_margins(
     alpha = c["alpha"]
     base = {"alpha_min": float(np.min(alpha))}
     if not base["alpha_min"] > 0:
-        return [dict(base) for _ in launch_speeds]
+        return [dict(base) for _ in speeds]
     dphi = np.diff(phi)
 
     def cumtrapz(y: FloatArray) -> FloatArray:
@@ -148,7 +156,6 @@ def plant_margins(
     f = cumtrapz(np.exp(psi) * 2 * c["gamma"] / alpha * c["g_prime"])
     fmax = float(np.max(f))
     base["min_launch_speed"] = math.sqrt(fmax) if fmax > 0 else 0.0
-    speeds = [float(v) for v in launch_speeds]
     ys = [np.exp(-psi) * (v0**2 - f) for v0 in speeds]
     rolling = [i for i, y in enumerate(ys) if np.min(y) > 0]
     out = [dict(base) for _ in speeds]
