@@ -176,7 +176,8 @@ def test_sil_ten_minutes_equals_the_package_loop_and_stays_near_the_orbit(tmp_pa
     without slipping, and stays near the orbit.
 
     Whether it is `held` is not asserted: over its last period |I| sits within a few
-    per cent of its tolerance (1.078 of 1.125 on one machine, 1.164 on another), and
+    per cent of its tolerance (1.078 of 1.125 on one machine, 1.164 on another, 1.134
+    with the loop compiled end to end), and
     which side a single ten-minute sample path ends on changes with the last bit of
     any result, and that differs between machines (docs/stabilization.md).
     """
