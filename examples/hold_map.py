@@ -1,0 +1,74 @@
+"""Where in the sine family the realistic loop holds the orbit most often.
+
+    python examples/hold_map.py [--runs 100] [--config FILE] [--c C ...] [--launch V ...]
+
+For each ``c`` of ``Theta = varphi - c sin(2 varphi)`` and each launch speed of a grid,
+on the robot of examples/recommended_defaults.toml (its loop, hold tolerances and
+gains), the nominal orbit's friction need and torque peak (``plan``), then the
+realistic study of the README (20 s runs, |y0| <= 0.05 rad, +-10 % launch speed,
++-5 % mismatch, mu = 0.6, seed 0) with ``--runs`` runs. Motions whose launch does not
+roll one way, or whose nominal torque exceeds the 0.1 N m limit, are listed and not
+simulated. About 3 minutes on 2 cores with the compiled loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from butterfly_robot.config import RobotConfig, load_config
+from butterfly_robot.planning import plan
+from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+
+CONFIG = Path(__file__).with_name("recommended_defaults.toml")
+C_VALUES = (0.15, 0.2, 0.25, 0.3, 0.35)
+LAUNCHES = (7.5, 8.5, 9.5, 10.5)
+
+
+def main(
+    config: Path = CONFIG,
+    runs: int = 100,
+    c_values: tuple[float, ...] = C_VALUES,
+    launches: tuple[float, ...] = LAUNCHES,
+) -> dict[tuple[float, float], int | None]:
+    """Held runs per ``(c, launch)`` (``None``: not simulated); prints one line each."""
+    base = load_config(config)
+    spec = RobustnessSpec(runs=runs, seed=0, theta_error=0.05, speed_error=0.1)
+    limit = base.hardware.torque_limit
+    out: dict[tuple[float, float], int | None] = {}
+    for c in c_values:
+        for v0 in launches:
+            d = base.to_dict()
+            d["vhc"] = {"family": "sine", "c": c}
+            d["launch"] = {"varphi": 0.0, "varphi_dot": v0}
+            cfg = RobotConfig.from_dict(d)
+            orbit = plan(cfg).orbit
+            if orbit is None:
+                print(f"c = {c:<5g} {v0:5.2f} rad/s: does not roll one way", flush=True)
+                out[(c, v0)] = None
+                continue
+            s = orbit.summary()
+            mu, u = s["friction_coefficient_required"], s["torque_peak_Nm"]
+            if u > limit:
+                print(f"c = {c:<5g} {v0:5.2f} rad/s: mu {mu:.3f}, |u| {u:.4f} N m > limit")
+                out[(c, v0)] = None
+                continue
+            res = run_robustness(cfg, spec)
+            held = res.verdicts().get("held", 0)
+            out[(c, v0)] = held
+            print(
+                f"c = {c:<5g} {v0:5.2f} rad/s: mu {mu:.3f}, |u| {u:.4f} N m, "
+                f"held {held} of {runs}  {res.verdicts()}",
+                flush=True,
+            )
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--config", type=Path, default=CONFIG)
+    ap.add_argument("--c", type=float, nargs="+", default=list(C_VALUES))
+    ap.add_argument("--launch", type=float, nargs="+", default=list(LAUNCHES), metavar="V")
+    a = ap.parse_args()
+    main(a.config, a.runs, tuple(a.c), tuple(a.launch))
