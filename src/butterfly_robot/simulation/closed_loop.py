@@ -512,10 +512,20 @@ def _simulate_closed_loop(
     if exported is not None:
         _check_exported(exported, opts)
     compiled = use_compiled(opts.compiled)
+    xi = pf.internal_state(x0, p_plant, nominal.geometry)
+    n_steps = round(opts.duration * opts.control_rate)
+    observe = opts.camera_rate is not None
+    direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
+    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
+    run = None
+    if native and compiled and observe and enc_q and _native_exported(exported):
+        run = _run_native(robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
+        compiled = run is not None
+    # The loop in Python: its functions compiled one by one, or interpreted.
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     step_fn: Any = pf.step
     out_fn: Any = pf.out
-    if compiled:
+    if run is None and compiled:
         try:
             c_torque = compiled_torque(controller)
             c_step = compile_function(pf.step)
@@ -534,15 +544,6 @@ def _simulate_closed_loop(
     def f_out(xi: FloatArray, u: float) -> Any:
         return out_fn(xi, u, p_plant)
 
-    xi = pf.internal_state(x0, p_plant, nominal.geometry)
-    n_steps = round(opts.duration * opts.control_rate)
-    observe = opts.camera_rate is not None
-    direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
-    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
-    start = time.perf_counter()
-    run = None
-    if native and compiled and observe and enc_q and _native_exported(exported):
-        run = _run_native(robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
     latency_steps = round(opts.camera_latency * opts.control_rate)
     if run is not None:
         status, k, rolled_one_way, status_seen = (
@@ -567,6 +568,7 @@ def _simulate_closed_loop(
                 run.log[key] for key in ("t", "theta", "counts", "u", "cam")
             )
     else:
+        start = time.perf_counter()  # the loop only, as the compiled loop's clock
         ekf = None
         if exported is not None:
             exported.init(x0)
@@ -675,7 +677,7 @@ def _simulate_closed_loop(
         u_arr, fn_arr, fs_arr = np.array(rec.u), np.array(rec.fn), np.array(rec.fs)
         e_arr = np.array(rec.energy)
     # The loop only: the compiled loop's own clock leaves out generating its library.
-    wall = time.perf_counter() - start if run is None else run.wall_time
+    wall = run.wall_time if run is not None else time.perf_counter() - start
     # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
     finite = np.all(np.isfinite(states), axis=1)
     x_perp = np.full((len(states), 3), math.nan)
