@@ -313,3 +313,18 @@ def test_planning_loads_on_first_use_and_keeps_its_submodules():
     assert planning.recommend is importlib.import_module("butterfly_robot.planning.recommend")
     with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
         planning.no_such_name  # noqa: B018
+
+
+def test_plan_keeps_its_model_for_equal_parameters():
+    """A second plan of an equal config reuses the robot and reduced dynamics (the warm
+    process's speed) and gives the same orbit to the bit; another VHC gets its own."""
+    from dataclasses import replace
+
+    from butterfly_robot import RobotConfig, SineVHC
+    from butterfly_robot.planning import plan
+
+    first, again = plan(RobotConfig()), plan(RobotConfig())
+    assert again.robot is first.robot and again.reduced is first.reduced
+    assert again.orbit.summary() == first.orbit.summary()
+    other = plan(replace(RobotConfig(), vhc=SineVHC(0.3)))
+    assert other.reduced is not first.reduced

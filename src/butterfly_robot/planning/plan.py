@@ -124,8 +124,7 @@ def plan(config: RobotConfig | None = None, points: int = 501) -> Plan:
     from butterfly_robot.config import RobotConfig
 
     cfg = config if config is not None else RobotConfig()
-    robot = Robot(cfg.params)
-    reduced = ReducedDynamics(robot.dynamics, cfg.vhc)
+    robot, reduced = _model(cfg.params, cfg.vhc)
     report = analyze(reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     if not report.alpha_positive:
         return Plan(cfg, robot, reduced, report, None, "alpha vanishes: the VHC is singular")
@@ -148,3 +147,28 @@ def plan(config: RobotConfig | None = None, points: int = 501) -> Plan:
     if breaches:
         msg += "; but it breaks the hardware limits: " + "; ".join(b.describe() for b in breaches)
     return Plan(cfg, robot, reduced, report, orbit, msg, breaches)
+
+
+#: Models that :func:`plan` keeps in one process, newest last: building a robot and its
+#: reduced dynamics costs about 0.1 s, planning it again about 60 ms.
+MODEL_CACHE_SIZE = 8
+_MODELS: list[tuple[Any, tuple[Robot, ReducedDynamics]]] = []
+
+
+def _model(params: Any, vhc: Any) -> tuple[Robot, ReducedDynamics]:
+    """The robot and reduced dynamics of ``params`` and ``vhc``, built once per process
+    for equal (frozen) parameters; a shape or VHC that cannot be hashed is built anew."""
+    key = (params, vhc)
+    try:
+        hash(key)
+    except TypeError:
+        robot = Robot(params)
+        return robot, ReducedDynamics(robot.dynamics, vhc)
+    for k, model in _MODELS:
+        if k == key:
+            return model
+    robot = Robot(params)
+    model = (robot, ReducedDynamics(robot.dynamics, vhc))
+    _MODELS.append((key, model))
+    del _MODELS[:-MODEL_CACHE_SIZE]
+    return model
