@@ -164,15 +164,16 @@ class ExportedController:
                 f"{str(self.folder)!r} is not an exported controller folder "
                 f"(export.json: {exc}); write one with export-controller"
             ) from exc
+        #: The library's C sources (file name -> bytes; not ``main.c``), as read now.
+        self.sources: dict[str, bytes] = {
+            f.name: f.read_bytes()
+            for f in sorted(self.folder.iterdir())
+            if f.suffix in (".c", ".h") and f.name != "main.c"
+        }
         if library is None:
             # Built into the package's cache (keyed by the sources' hash), not into the
             # folder: the folder holds only what export-controller wrote.
-            sources = {
-                f.name: f.read_bytes()
-                for f in sorted(self.folder.iterdir())
-                if f.suffix in (".c", ".h") and f.name != "main.c"
-            }
-            lib_path = build_library("bfr_controller", sources)
+            lib_path = build_library("bfr_controller", self.sources)
         else:
             lib_path = Path(library)
         self._lib = load_library(lib_path)

@@ -139,11 +139,7 @@ class NativeLoop:
             "#endif",
             "",
         ]
-        sources = {
-            name: data
-            for name, data in controller_files.items()
-            if name.endswith((".c", ".h")) and name != "main.c"
-        }
+        sources = dict(controller_files)
         sources["bfr_sim_config.h"] = "\n".join(lines).encode()
         sources["bfr_plant.c"] = generate_c("bfr_plant", fns)
         sources["realistic_loop.c"] = _SOURCE.read_bytes()

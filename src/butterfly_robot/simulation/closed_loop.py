@@ -758,15 +758,11 @@ def _run_native(
     from butterfly_robot.simulation._realistic_native import native_loop, package_controller_files
 
     if exported is not None:
-        files = {
-            f.name: f.read_bytes()
-            for f in sorted(exported.folder.iterdir())
-            if f.suffix in (".c", ".h") and f.name != "main.c"
-        }
-        key: tuple[Any, ...] = ("exported", *(v for kv in sorted(files.items()) for v in kv))
+        # The sources the exported controller was built from, read once by it.
+        key: tuple[Any, ...] = ("exported", exported)
 
         def build() -> dict[str, bytes]:
-            return files
+            return dict(exported.sources)
 
         xi_ctrl0 = None
     else:
