@@ -77,21 +77,19 @@ def test_inverse_to_machine_precision_over_many_revolutions():
     assert np.max(np.abs(back - phi)) < 1e-12
 
 
-def test_inverse_of_many_points_compiled_equals_the_virtual_machine():
-    """Many points go through a compiled map of g (padded chunks); the result is the
-    virtual machine's to the bit, whatever the chunking."""
-    from butterfly_robot.compiled import compiler
+def test_inverse_of_many_points_compiled_equals_the_virtual_machine(monkeypatch):
+    """Many points go through a compiled point map of g (padded chunks); the result is
+    the virtual machine's to the bit, whatever the chunking."""
+    from butterfly_robot.compiled import compiler, point_map
 
     if compiler() is None:
         pytest.skip("needs a C compiler")
     varphi = np.linspace(-20.0, 20.0, 1300)  # two chunks and a padded third
-    compiled = Geometry(Butterfly(), R)
-    interpreted = Geometry(Butterfly(), R)
-    interpreted._g_map = None
-    assert compiled._mapped_g() is not None
-    np.testing.assert_array_equal(
-        compiled.phi_from_varphi(varphi), interpreted.phi_from_varphi(varphi)
-    )
+    geo = Geometry(Butterfly(), R)
+    assert point_map(geo._f_g) is not None
+    compiled = geo.phi_from_varphi(varphi)
+    monkeypatch.setattr("butterfly_robot.compiled.point_map", lambda fn: None)
+    np.testing.assert_array_equal(compiled, geo.phi_from_varphi(varphi))
 
 
 def test_arc_length_rate_matches_finite_difference_of_position():

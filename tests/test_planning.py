@@ -330,25 +330,23 @@ def test_plan_keeps_its_model_for_equal_parameters():
     assert other.reduced is not first.reduced
 
 
-def test_coefficients_at_many_points_compiled_equal_the_virtual_machine():
+def test_coefficients_at_many_points_compiled_equal_the_virtual_machine(monkeypatch):
     """The design's reduced dynamics (the VHC's coefficients as inputs) evaluate many
-    points through a compiled map in padded chunks: the virtual machine's numbers to the
-    bit, for any parameter value of the copies that share the map."""
-    from butterfly_robot.compiled import compiler
+    points through a compiled point map in padded chunks: the virtual machine's numbers
+    to the bit, for any parameter value of the copies that share the map."""
+    from butterfly_robot.compiled import compiler, point_map
     from butterfly_robot.model import Robot
     from butterfly_robot.planning.design import _family
 
     if compiler() is None:
         pytest.skip("needs a C compiler")
-    robot = Robot()
     p, custom, _, _ = _family("sine", 2)
-    mapped = ReducedDynamics(robot.dynamics, custom, parameters=p)
-    plain = ReducedDynamics(robot.dynamics, custom, parameters=p)
-    plain._maps["abg"] = None
+    base = ReducedDynamics(Robot().dynamics, custom, parameters=p)
+    assert point_map(base.f_abg) is not None
     phi = np.linspace(-1.0, 7.0, 1300)  # two chunks and a padded third
-    for c in (0.2, 0.44):
-        a = mapped.with_parameters([c]).coefficients_phi(phi)
-        b = plain.with_parameters([c]).coefficients_phi(phi)
+    compiled = [base.with_parameters([c]).coefficients_phi(phi) for c in (0.2, 0.44)]
+    monkeypatch.setattr("butterfly_robot.compiled.point_map", lambda fn: None)
+    for c, a in zip((0.2, 0.44), compiled, strict=True):
+        b = base.with_parameters([c]).coefficients_phi(phi)
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])
-    assert mapped._abg_map() is not None

@@ -38,8 +38,10 @@ from butterfly_robot._cache import cache_location
 from butterfly_robot.errors import CompilerError
 
 __all__ = [
+    "POINT_MAP_CHUNK",
     "CompiledFunction",
     "CompiledRouteWarning",
+    "PointMap",
     "build_library",
     "cache_dir",
     "cache_location",
@@ -49,6 +51,7 @@ __all__ = [
     "fall_back_to_interpreted",
     "generate_c",
     "load_library",
+    "point_map",
     "use_compiled",
 ]
 
@@ -337,3 +340,54 @@ def compile_function(fn: ca.Function, persistent: bool = True) -> CompiledFuncti
     compiled = CompiledFunction(fn)
     _MEMO[id(fn)] = (fn, compiled)
     return compiled
+
+
+#: Points per call of a compiled :class:`PointMap`.
+POINT_MAP_CHUNK = 512
+
+
+class PointMap:
+    """``fn`` at many points as compiled C: a map of ``fn`` over :data:`POINT_MAP_CHUNK`
+    points of its first input, its other inputs the same for all points.
+
+    ``fn`` takes a scalar first input and returns scalars. A call evaluates chunk by
+    chunk, the last one padded with its last point (the padding is not returned), and
+    gives the numbers of ``fn`` in CasADi's virtual machine.
+    """
+
+    def __init__(self, fn: ca.Function, chunk: int = POINT_MAP_CHUNK) -> None:
+        fixed = list(range(1, fn.n_in()))
+        self._compiled = compile_function(fn.map(f"{fn.name()}_map", "serial", chunk, fixed, []))
+        self.chunk = chunk
+        self.n_out = int(fn.n_out())
+
+    def __call__(self, points: ArrayLike, *fixed: ArrayLike) -> list[FloatArray]:
+        """One 1-D array per output of ``fn``, at the flattened ``points``."""
+        flat = np.asarray(points, dtype=float).reshape(-1)
+        outs = [np.empty(flat.size) for _ in range(self.n_out)]
+        for i in range(0, flat.size, self.chunk):
+            part = flat[i : i + self.chunk]
+            full = np.pad(part, (0, self.chunk - part.size), mode="edge")
+            for out, chunk in zip(outs, self._compiled(full, *fixed), strict=True):
+                out[i : i + part.size] = chunk[: part.size]
+        return outs
+
+
+# One point map per CasADi function and process (None: the compiled route is not here).
+_POINT_MAPS: dict[int, tuple[ca.Function, PointMap | None]] = {}
+
+
+def point_map(fn: ca.Function) -> PointMap | None:
+    """The :class:`PointMap` of ``fn`` (memoized per function), or None without a
+    working compiler: the caller then evaluates ``fn`` in the virtual machine."""
+    hit = _POINT_MAPS.get(id(fn))
+    if hit is not None and hit[0] is fn:
+        return hit[1]
+    mapped = None
+    if use_compiled(None):
+        try:
+            mapped = PointMap(fn)
+        except CompilerError:
+            mapped = None
+    _POINT_MAPS[id(fn)] = (fn, mapped)
+    return mapped

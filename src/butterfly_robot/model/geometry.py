@@ -52,8 +52,6 @@ CLOSURE_RTOL = 1e-9
 NEWTON_MAX_ITER = 60
 #: Points of the table of g that gives Newton its start (over [-pi, 3 pi]).
 INVERSE_TABLE_POINTS = 4097
-#: Points of the compiled map that inverts ``g`` for many points at once.
-MAP_CHUNK = 512
 
 
 def _cross(a: Any, b: Any) -> Any:
@@ -355,35 +353,16 @@ class Geometry:
         return (phi + 2 * np.pi * turns.reshape(-1)).reshape(v.shape)
 
     def _g_and_slope(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(g, g')`` at the points ``x``; many points go through a compiled map of
-        :data:`MAP_CHUNK` points (the same numbers as the virtual machine)."""
-        mapped = self._mapped_g() if x.size >= MAP_CHUNK else None
-        if mapped is None:
-            vm = self._f_g(x.reshape(1, -1))
-            return np.asarray(vm[0]).reshape(-1), np.asarray(vm[1]).reshape(-1)
-        gv, gp = np.empty(x.size), np.empty(x.size)
-        for i in range(0, x.size, MAP_CHUNK):
-            part = x[i : i + MAP_CHUNK]
-            # The last chunk is padded with its last point; the padding is not kept.
-            full = np.pad(part, (0, MAP_CHUNK - part.size), mode="edge")
-            g_c, gp_c = mapped(full)
-            gv[i : i + part.size] = g_c[: part.size]
-            gp[i : i + part.size] = gp_c[: part.size]
-        return gv, gp
+        """``(g, g')`` at the points ``x``; many points go through a compiled point map
+        (the same numbers as the virtual machine)."""
+        from butterfly_robot.compiled import POINT_MAP_CHUNK, point_map
 
-    def _mapped_g(self) -> Any:
-        """The compiled map of ``g`` and ``g'``, or None without a compiler."""
-        if not hasattr(self, "_g_map"):
-            from butterfly_robot.compiled import compile_function, use_compiled
-            from butterfly_robot.errors import CompilerError
-
-            self._g_map: Any = None
-            if use_compiled(None):
-                try:
-                    self._g_map = compile_function(self._f_g.map(MAP_CHUNK))
-                except CompilerError:
-                    self._g_map = None
-        return self._g_map
+        mapped = point_map(self._f_g) if x.size >= POINT_MAP_CHUNK else None
+        if mapped is not None:
+            gv, gp = mapped(x)
+            return gv, gp
+        vm = self._f_g(x.reshape(1, -1))
+        return np.asarray(vm[0]).reshape(-1), np.asarray(vm[1]).reshape(-1)
 
     def _inverse_table(self) -> tuple[FloatArray, FloatArray]:
         # Built once per geometry; g is increasing on a validated frame.

@@ -48,8 +48,6 @@ FloatArray = NDArray[np.float64]
 #: Tolerances of the quadratures behind the integral of motion.
 QUAD_RTOL = 1e-13
 QUAD_ATOL = 1e-15
-#: Points of the compiled map that evaluates the coefficients at many points at once.
-MAP_CHUNK = 512
 
 
 class ReducedDynamics:
@@ -136,7 +134,6 @@ class ReducedDynamics:
         self.quadrature_cache: dict[float, _PeriodQuadrature] = {}
         # Shared by every with_parameters copy: the functions take the parameters as input.
         self._fast: dict[str, Callable[..., FloatArray]] = {}
-        self._maps: dict[str, Any] = {}
 
     def fast(self, name: str) -> Callable[..., FloatArray]:
         """``f_<name>`` as a callable returning a 1-D array, compiled when the compiled
@@ -194,36 +191,18 @@ class ReducedDynamics:
         return other
 
     # -- evaluation ------------------------------------------------------------------
-    def _abg_map(self) -> Any:
-        """``f_abg`` compiled as a map over :data:`MAP_CHUNK` points (the parameters the
-        same for all), or None (no compiler, no parameters)."""
-        if "abg" not in self._maps:
-            from butterfly_robot.compiled import compile_function, use_compiled
-
-            self._maps["abg"] = None
-            if self.p.shape[0] > 0 and use_compiled(None):
-                try:
-                    fn = self.f_abg.map("abg_map", "serial", MAP_CHUNK, [1], [])
-                    self._maps["abg"] = compile_function(fn)
-                except CompilerError:
-                    self._maps["abg"] = None
-        return self._maps["abg"]
-
     def _abg(self, flat: FloatArray) -> list[FloatArray]:
-        """The outputs of ``f_abg`` at the points ``flat``; many points go through the
-        compiled map in padded chunks (the same numbers as the virtual machine)."""
-        mapped = self._abg_map() if flat.size >= MAP_CHUNK else None
-        if mapped is None:
-            out = self.f_abg(flat.reshape(1, -1), self.parameter_values)
-            return [np.asarray(o).reshape(-1) for o in out]
-        outs = [np.empty(flat.size) for _ in range(self.f_abg.n_out())]
-        for i in range(0, flat.size, MAP_CHUNK):
-            part = flat[i : i + MAP_CHUNK]
-            # The last chunk is padded with its last point; the padding is not kept.
-            full = np.pad(part, (0, MAP_CHUNK - part.size), mode="edge")
-            for o, chunk in zip(outs, mapped(full, self.parameter_values), strict=True):
-                o[i : i + part.size] = chunk[: part.size]
-        return outs
+        """The outputs of ``f_abg`` at the points ``flat``. Many points go through a
+        compiled point map when the VHC's coefficients are inputs (the design's grids;
+        the same numbers as the virtual machine)."""
+        from butterfly_robot.compiled import POINT_MAP_CHUNK, point_map
+
+        many = flat.size >= POINT_MAP_CHUNK and self.p.shape[0] > 0
+        mapped = point_map(self.f_abg) if many else None
+        if mapped is not None:
+            return mapped(flat, self.parameter_values)
+        out = self.f_abg(flat.reshape(1, -1), self.parameter_values)
+        return [np.asarray(o).reshape(-1) for o in out]
 
     def coefficients_phi(self, phi: ArrayLike) -> dict[str, FloatArray]:
         """alpha, beta, gamma, d gamma/d varphi, varphi, g', Theta, Theta', Theta'' at phi."""
