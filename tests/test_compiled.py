@@ -19,8 +19,8 @@ pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def private_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr("butterfly_robot.compiled._MEMO", {})
-    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
-    monkeypatch.setattr("butterfly_robot.simulation._realistic_native._MEMO", [])
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO._items", [])
+    monkeypatch.setattr("butterfly_robot.simulation._realistic_native._MEMO._items", [])
 
 
 def test_compiled_functions_equal_the_virtual_machine(robot):

@@ -160,10 +160,10 @@ def test_progress_can_abort_and_free_rolling_conserves_energy(robot):
 
 def test_native_library_reloads_without_a_compiler(robot, reduced, tmp_path, monkeypatch):
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO._items", [])
     f, _ = FeedForward(reduced).torque_function()
     first = native_simulator(robot.dynamics, f, reduced)
-    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO._items", [])
     monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
     again = native_simulator(robot.dynamics, f, reduced)
     assert again is not first and again.path == first.path

@@ -388,7 +388,7 @@ def test_without_a_compiler_the_default_runs_interpreted(robot, reduced, monkeyp
     """compiled=None falls back to CasADi's virtual machine and SciPy when no C compiler
     is found; compiled=True then says what is missing."""
     monkeypatch.setattr("butterfly_robot.compiled.compiler", lambda: None)
-    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO", [])
+    monkeypatch.setattr("butterfly_robot.simulation._native._MEMO._items", [])
     monkeypatch.setenv("BUTTERFLY_ROBOT_CACHE", str(tmp_path / "empty-cache"))
     x0 = on_constraint(reduced, 0.0, 4.3)
     res = simulate(

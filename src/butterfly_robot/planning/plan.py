@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from butterfly_robot._memo import Memo
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.feasibility import FeasibilityReport, analyze
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
@@ -152,23 +153,15 @@ def plan(config: RobotConfig | None = None, points: int = 501) -> Plan:
 #: Models that :func:`plan` keeps in one process, newest last: building a robot and its
 #: reduced dynamics costs about 0.1 s, planning it again about 60 ms.
 MODEL_CACHE_SIZE = 8
-_MODELS: list[tuple[Any, tuple[Robot, ReducedDynamics]]] = []
+_MODELS: Memo[tuple[Robot, ReducedDynamics]] = Memo(MODEL_CACHE_SIZE, by_value=True)
 
 
 def _model(params: Any, vhc: Any) -> tuple[Robot, ReducedDynamics]:
     """The robot and reduced dynamics of ``params`` and ``vhc``, built once per process
     for equal (frozen) parameters; a shape or VHC that cannot be hashed is built anew."""
-    key = (params, vhc)
-    try:
-        hash(key)
-    except TypeError:
+
+    def build() -> tuple[Robot, ReducedDynamics]:
         robot = Robot(params)
         return robot, ReducedDynamics(robot.dynamics, vhc)
-    for k, model in _MODELS:
-        if k == key:
-            return model
-    robot = Robot(params)
-    model = (robot, ReducedDynamics(robot.dynamics, vhc))
-    _MODELS.append((key, model))
-    del _MODELS[:-MODEL_CACHE_SIZE]
-    return model
+
+    return _MODELS.get((params, vhc), build)

@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from butterfly_robot._memo import Memo
 from butterfly_robot.compiled import build_library, generate_c, load_library
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.reduced import ReducedDynamics
@@ -323,8 +324,8 @@ class NativeSimulator:
 # One library per (model, controller, VHC) and process: generating the C source to find
 # the cache entry costs a fraction of a second; a run costs milliseconds. The memo keeps
 # the newest few (a design study builds many VHCs).
-_MEMO: list[tuple[tuple[Any, ...], NativeSimulator]] = []
 MEMO_SIZE = 16
+_MEMO: Memo[NativeSimulator] = Memo(MEMO_SIZE, by_value=False)
 
 
 def native_simulator(
@@ -338,10 +339,4 @@ def native_simulator(
         None if reduced is None else reduced.f_alpha,
         None if reduced is None else reduced.f_vhc_error,
     )
-    for k, sim in _MEMO:
-        if len(k) == len(key) and all(a is b for a, b in zip(k, key, strict=True)):
-            return sim
-    sim = NativeSimulator(dynamics, torque, reduced)
-    _MEMO.append((key, sim))
-    del _MEMO[:-MEMO_SIZE]
-    return sim
+    return _MEMO.get(key, lambda: NativeSimulator(dynamics, torque, reduced))

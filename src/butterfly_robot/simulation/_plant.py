@@ -30,6 +30,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from butterfly_robot._memo import Memo
 from butterfly_robot.control.observer import rk4_expression
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import parametric_dynamics
@@ -123,8 +124,8 @@ def _grid() -> FloatArray:
 
 # One set per (shape, gravity, period, substeps, smoothing) and process: building the
 # expressions costs about 0.1 s, a run a few milliseconds.
-_MEMO: list[tuple[tuple[Any, ...], PlantFunctions]] = []
 MEMO_SIZE = 8
+_MEMO: Memo[PlantFunctions] = Memo(MEMO_SIZE, by_value=True)
 
 
 def plant_functions(
@@ -132,16 +133,7 @@ def plant_functions(
 ) -> PlantFunctions:
     """The plant's functions (memoized; see :class:`PlantFunctions`)."""
     key = (shape, float(gravity), float(h), int(substeps), float(smoothing))
-    for k, fns in _MEMO:
-        try:
-            if k == key:
-                return fns
-        except Exception:  # a custom shape that cannot compare: build anew
-            continue
-    fns = _build(shape, gravity, h, substeps, smoothing)
-    _MEMO.append((key, fns))
-    del _MEMO[:-MEMO_SIZE]
-    return fns
+    return _MEMO.get(key, lambda: _build(shape, gravity, h, substeps, smoothing))
 
 
 def _build(shape: Any, gravity: float, h: float, substeps: int, smoothing: float) -> PlantFunctions:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from butterfly_robot._memo import Memo
 from butterfly_robot.compiled import build_library, generate_c, load_library
 from butterfly_robot.simulation._plant import PLANT_PARAMETERS, PlantFunctions
 
@@ -291,8 +292,8 @@ def _define(header: bytes, name: str) -> int:
 
 # One library per (controller build, plant model) and process: generating its C costs
 # about a second, a run some milliseconds.
-_MEMO: list[tuple[tuple[Any, ...], NativeLoop]] = []
 MEMO_SIZE = 8
+_MEMO: Memo[NativeLoop] = Memo(MEMO_SIZE, by_value=False)
 
 
 def native_loop(
@@ -300,17 +301,4 @@ def native_loop(
 ) -> NativeLoop:
     """The compiled loop for the controller files ``build()`` and ``plant``, memoized
     under ``key`` (objects compared by identity, numbers by value)."""
-    full = (*key, plant)
-    for k, loop in _MEMO:
-        if len(k) == len(full) and all(_same(a, b) for a, b in zip(k, full, strict=True)):
-            return loop
-    loop = NativeLoop(build(), plant)
-    _MEMO.append((full, loop))
-    del _MEMO[:-MEMO_SIZE]
-    return loop
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float, str, bytes, type(None))):
-        return type(a) is type(b) and a == b
-    return a is b
+    return _MEMO.get((*key, plant), lambda: NativeLoop(build(), plant))
