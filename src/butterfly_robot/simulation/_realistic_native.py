@@ -29,7 +29,7 @@ from butterfly_robot._memo import Memo
 from butterfly_robot.compiled import build_library, generate_c, load_library
 from butterfly_robot.simulation._plant import PLANT_PARAMETERS, PlantFunctions
 
-__all__ = ["NativeLoop", "NativeRun", "native_loop", "package_controller_files"]
+__all__ = ["LoopRun", "NativeLoop", "native_loop", "package_controller_files"]
 
 FloatArray = NDArray[np.float64]
 
@@ -75,10 +75,11 @@ class _Record(ctypes.Structure):
 
 
 @dataclass(frozen=True)
-class NativeRun:
-    """What one native run returns: the stored series, how it ended, with
-    ``record_measurements`` the per-tick log (``log_*``, NaN where not reached), and
-    the loop's wall time (s, without building or loading the library)."""
+class LoopRun:
+    """What one run of the loop returns, compiled or stepped in Python: the stored
+    series, how it ended (``result``; ``event_*`` NaN when completed), with
+    ``record_measurements`` the per-tick log (NaN where not reached), and the loop's
+    wall time (s, without building, loading or compiling anything)."""
 
     result: str
     ticks: int
@@ -180,7 +181,7 @@ class NativeLoop:
         rng: np.random.Generator,
         direction: float,
         tick: Callable[[int, int], None] | None = None,
-    ) -> NativeRun:
+    ) -> LoopRun:
         """One run with the loop options ``opts``; ``tick(k, n_steps)`` between chunks
         (progress, Ctrl-C)."""
         rate = float(opts.control_rate)
@@ -258,7 +259,7 @@ class NativeLoop:
             ctypes.byref(seen),
         )
         n = rec.n
-        return NativeRun(
+        return LoopRun(
             result=RESULTS[rc],
             ticks=int(k_end.value),
             event_t=float(event_t.value),

@@ -52,6 +52,7 @@ from butterfly_robot.errors import CompilerError
 from butterfly_robot.model.parameters import RobotParameters
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.simulation._plant import plant_functions
+from butterfly_robot.simulation._realistic_native import LoopRun
 from butterfly_robot.simulation.controllers import compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 from butterfly_robot.simulation.simulator import _params_dict
@@ -422,21 +423,33 @@ class _MeasurementLog:
             # The last frame of the tick (with a fixed latency there is never more).
             self.cam[k] = arrived[-1]
 
-    def run(self, enc_q: float) -> Any:
-        from butterfly_robot.logs import RecordedRun
+    def arrays(self) -> dict[str, FloatArray]:
+        return {
+            "t": self.t,
+            "theta": self.theta,
+            "counts": self.counts,
+            "u": self.u,
+            "cam": self.cam,
+        }
 
-        # Rows of ticks that computed a torque (a run that ends early leaves the rest).
-        sel = np.flatnonzero(~np.isnan(self.t))
-        return RecordedRun(
-            t=self.t[sel],
-            theta=self.theta[sel],
-            torque=self.u[sel],
-            camera_x=self.cam[sel, 1],
-            camera_y=self.cam[sel, 2],
-            camera_t_capture=self.cam[sel, 0],
-            encoder_counts=self.counts[sel] if enc_q else None,
-            source="simulate_closed_loop",
-        )
+
+def _recorded_run(log: dict[str, FloatArray], enc_q: float) -> Any:
+    """The per-tick log of a run (``_MeasurementLog.arrays()``) as a ``RecordedRun``."""
+    from butterfly_robot.logs import RecordedRun
+
+    # Rows of ticks that computed a torque (a run that ends early leaves the rest).
+    sel = np.flatnonzero(~np.isnan(log["t"]))
+    cam = log["cam"]
+    return RecordedRun(
+        t=log["t"][sel],
+        theta=log["theta"][sel],
+        torque=log["u"][sel],
+        camera_x=cam[sel, 1],
+        camera_y=cam[sel, 2],
+        camera_t_capture=cam[sel, 0],
+        encoder_counts=log["counts"][sel] if enc_q else None,
+        source="simulate_closed_loop",
+    )
 
 
 def _check_exported(exported: Any, opts: LoopOptions) -> None:
@@ -513,19 +526,97 @@ def _simulate_closed_loop(
         _check_exported(exported, opts)
     compiled = use_compiled(opts.compiled)
     xi = pf.internal_state(x0, p_plant, nominal.geometry)
-    n_steps = round(opts.duration * opts.control_rate)
-    observe = opts.camera_rate is not None
     direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
     enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
-    run = None
-    if native and compiled and observe and enc_q and _native_exported(exported):
-        run = _run_native(robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
-        compiled = run is not None
-    # The loop in Python: its functions compiled one by one, or interpreted.
+    args = (robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
+    run: LoopRun | None = None
+    if native and compiled and opts.camera_rate and enc_q and _native_exported(exported):
+        run = _run_native(*args)
+        compiled = run is not None  # None: it could not be built, so no compiler here
+    if run is None:
+        run = _run_python(*args, compiled=compiled, mismatched=mismatched)
+    events: list[Event] = []
+    if run.result == "completed":
+        message = f"ran the full {opts.duration:g} s"
+    else:
+        message = _end_message(run.result, run.event_t, opts.mu)
+        events.append(Event(run.result, run.event_t, run.event_state))
+    ts = run.t
+    states = run.xi.copy()
+    states[:, 1] = run.varphi
+    # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
+    finite = np.all(np.isfinite(states), axis=1)
+    x_perp = np.full((len(states), 3), math.nan)
+    if np.any(finite):
+        xi_nominal = states[finite].copy()
+        xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(xi_nominal[:, 1])
+        x_perp[finite] = controller.transverse_internal(xi_nominal)
+    last_second = ts >= ts[-1] - 1.0
+    meta = {
+        "package_version": __version__,
+        "parameters": _params_dict(robot),
+        "plant_parameters": plant_params.to_dict(strict=False),
+        "controller": controller.describe(),
+        "loop": opts.describe(),
+        "rolled_one_way": run.rolled_one_way,
+        "transverse_error_final": x_perp[-1].tolist(),
+        "transverse_error_last_second_max": np.max(np.abs(x_perp[last_second]), axis=0).tolist(),
+        "control_ticks": run.ticks,
+    }
+    if exported is not None:
+        from butterfly_robot.deploy import describe_status
+
+        meta["exported_controller"] = {
+            "folder": str(exported.folder),
+            "status_seen": describe_status(run.status_seen),
+        }
+    return SimulationResult(
+        measurements=None if run.log is None else _recorded_run(run.log, enc_q),
+        status=run.result,
+        message=message,
+        t=ts,
+        states=states,
+        u=run.u,
+        normal_force=run.normal_force,
+        friction_force=run.friction_force,
+        energy=run.energy,
+        vhc_error=x_perp[:, 0],
+        iom_error=x_perp[:, 2],
+        events=tuple(events),
+        rhs_evaluations=run.ticks * PLANT_SUBSTEPS * 4,
+        # The loop only: neither its library's generation nor the compilation.
+        wall_time=run.wall_time,
+        metadata=meta,
+    )
+
+
+def _run_python(
+    robot: Robot,
+    controller: TransverseController,
+    opts: LoopOptions,
+    pf: Any,
+    exported: Any,
+    xi: FloatArray,
+    x0: FloatArray,
+    p_plant: FloatArray,
+    rng: np.random.Generator,
+    direction: float,
+    *,
+    compiled: bool,
+    mismatched: bool,
+) -> LoopRun:
+    """The run stepped in Python, tick by tick: the compiled loop's reference, and the
+    loop without a compiler, without a camera or with a wrapped exported controller."""
+    nominal = robot.dynamics
+    h = 1.0 / opts.control_rate
+    n_steps = round(opts.duration * opts.control_rate)
+    observe = opts.camera_rate is not None
+    enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
+    # Its functions compiled one by one, or interpreted.
     torque: Callable[[float, FloatArray], float] = controller.torque_internal
     step_fn: Any = pf.step
     out_fn: Any = pf.out
-    if run is None and compiled:
+    if compiled:
         try:
             c_torque = compiled_torque(controller)
             c_step = compile_function(pf.step)
@@ -545,182 +636,123 @@ def _simulate_closed_loop(
         return out_fn(xi, u, p_plant)
 
     latency_steps = round(opts.camera_latency * opts.control_rate)
-    if run is not None:
-        status, k, rolled_one_way, status_seen = (
-            run.result,
-            run.ticks,
-            run.rolled_one_way,
-            run.status_seen,
-        )
-        events: list[Event] = []
-        if status == "completed":
-            message = f"ran the full {opts.duration:g} s"
-        else:
-            message = _end_message(status, run.event_t, opts.mu)
-            events.append(Event(status, run.event_t, run.event_state))
-        ts, states, u_arr = run.t, run.xi.copy(), run.u
-        fn_arr, fs_arr, e_arr = run.normal_force, run.friction_force, run.energy
-        states[:, 1] = run.varphi
-        log = None
-        if run.log is not None:
-            log = _MeasurementLog(0)
-            log.t, log.theta, log.counts, log.u, log.cam = (
-                run.log[key] for key in ("t", "theta", "counts", "u", "cam")
-            )
-    else:
-        start = time.perf_counter()  # the loop only, as the compiled loop's clock
-        ekf = None
-        if exported is not None:
-            exported.init(x0)
-        elif observe:
-            ekf = LatencyEKF(
-                nominal,
-                h,
-                latency_steps,
-                opts.observer_settings(),
-                nominal.to_internal(x0),
-                np.diag(P0_DIAG),
-                compiled=compiled,
-            )
-        next_frame = 0.0
-        # (arrival tick, capture tick, ball world position, theta_enc at capture)
-        pending: list[tuple[int, int, FloatArray, float]] = []
-        every = max(1, round(opts.sample_dt * opts.control_rate))
-        rec = _Recorder()
-        log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
-        status, message = "completed", f"ran the full {opts.duration:g} s"
-        events = []
-        u = 0.0
-        rolled_one_way = True
-        last_report = start
-        xi_ctrl = nominal.to_internal(x0)
-        d_hat = 0.0
-        status_seen = 0
-        for k in range(n_steps + 1):
-            t = k * h
-            # Sensors at tick k.
-            counts = math.floor(xi[0] / enc_q + 0.5) if enc_q else 0
-            theta_enc = counts * enc_q if enc_q else float(xi[0])
-            out = f_out(xi, u)
-            fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
-            pos = np.asarray(out[4]).ravel()
-            if k % every == 0 or k == n_steps:
-                rec.add(t, xi, varphi, u, fn, fs, energy)
-            if k > 0:
-                lost = opts.check_contact and fn <= 0
-                slip = opts.mu is not None and abs(fs) > opts.mu * fn
-                if lost or slip or not np.all(np.isfinite(xi)):
-                    kind = "contact_lost" if lost else ("slipped" if slip else "failed")
-                    status, message = kind, _end_message(kind, t, opts.mu)
-                    state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
-                    events.append(Event(kind, t, state))
-                    if rec.t[-1] != t:
-                        rec.add(t, xi, varphi, u, fn, fs, energy)
-                    break
-                if xi[3] * direction <= 0:
-                    rolled_one_way = False
-            if k == n_steps:
-                break
-            # Camera capture at tick k; the frame arrives latency_steps later.
-            if observe and t >= next_frame - 1e-12:
-                noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
-                pending.append((k + latency_steps, k, noisy, theta_enc))
-                next_frame += 1.0 / float(opts.camera_rate or 1.0)
-            # Estimate.
-            if exported is not None:
-                arrived = []
-                # One frame per call (the C API's); with a fixed latency and camera_rate <=
-                # control_rate frames never arrive two at a tick.
-                if pending and pending[0][0] <= k:
-                    _, k_cap, ball, _ = pending.pop(0)
-                    arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
-                u = exported.step_torque(t, float(counts), arrived[0] if arrived else None)
-                status_seen |= exported.last_status
-            else:
-                arrived = []
-                if ekf is not None:
-                    if k > 0:
-                        ekf.step(u, theta_enc)
-                    while pending and pending[0][0] <= k:
-                        _, k_cap, ball, th_c = pending.pop(0)
-                        ekf.camera(k - k_cap, ball, th_c)
-                        arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
-                    xi_ctrl = ekf.xi
-                    d_hat = ekf.disturbance
-                else:
-                    xi_ctrl = xi.copy()
-                    if enc_q:
-                        xi_ctrl[0] = theta_enc
-                    if mismatched:
-                        # The controller's geometry differs: it sees the true varphi,
-                        # mapped to its phi.
-                        xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
-                # Offset-free: the plant receives u + d, so command u - d_hat.
-                u = float(torque(t, xi_ctrl)) - d_hat
-                if not math.isfinite(u):
-                    u = 0.0
-                if opts.torque_limit is not None:
-                    u = min(max(u, -opts.torque_limit), opts.torque_limit)
-            if log is not None:
-                log.add(k, t, theta_enc, counts if enc_q else None, u, arrived)
-            xi = np.asarray(plant_step(xi, u)).ravel()
-            if k % INTERRUPT_EVERY == 0:
-                check_interrupt()
-            if opts.progress is not None:
-                now = time.perf_counter()
-                if now - last_report > PROGRESS_EVERY_S:
-                    last_report = now
-                    opts.progress(t, opts.duration)
-        ts = np.array(rec.t)
-        states = np.array(rec.xi)
-        states[:, 1] = np.array(rec.varphi)
-        u_arr, fn_arr, fs_arr = np.array(rec.u), np.array(rec.fn), np.array(rec.fs)
-        e_arr = np.array(rec.energy)
-    # The loop only: the compiled loop's own clock leaves out generating its library.
-    wall = run.wall_time if run is not None else time.perf_counter() - start
-    # A run that failed may end in non-finite samples: they get NaN errors, not a crash.
-    finite = np.all(np.isfinite(states), axis=1)
-    x_perp = np.full((len(states), 3), math.nan)
-    if np.any(finite):
-        xi_nominal = states[finite].copy()
-        xi_nominal[:, 1] = nominal.geometry.phi_from_varphi(xi_nominal[:, 1])
-        x_perp[finite] = controller.transverse_internal(xi_nominal)
-    last_second = ts >= ts[-1] - 1.0
-    meta = {
-        "package_version": __version__,
-        "parameters": _params_dict(robot),
-        "plant_parameters": plant_params.to_dict(strict=False),
-        "controller": controller.describe(),
-        "loop": opts.describe(),
-        "rolled_one_way": rolled_one_way,
-        "transverse_error_final": x_perp[-1].tolist(),
-        "transverse_error_last_second_max": np.max(np.abs(x_perp[last_second]), axis=0).tolist(),
-        "control_ticks": k,
-    }
+    start = time.perf_counter()  # the loop only, as the compiled loop's clock
+    ekf = None
     if exported is not None:
-        from butterfly_robot.deploy import describe_status
-
-        meta["exported_controller"] = {
-            "folder": str(exported.folder),
-            "status_seen": describe_status(status_seen),
-        }
-    measurements = None if log is None else log.run(enc_q)
-    return SimulationResult(
-        measurements=measurements,
-        status=status,
-        message=message,
-        t=ts,
-        states=states,
-        u=u_arr,
-        normal_force=fn_arr,
-        friction_force=fs_arr,
-        energy=e_arr,
-        vhc_error=x_perp[:, 0],
-        iom_error=x_perp[:, 2],
-        events=tuple(events),
-        rhs_evaluations=k * PLANT_SUBSTEPS * 4,
-        wall_time=wall,
-        metadata=meta,
+        exported.init(x0)
+    elif observe:
+        ekf = LatencyEKF(
+            nominal,
+            h,
+            latency_steps,
+            opts.observer_settings(),
+            nominal.to_internal(x0),
+            np.diag(P0_DIAG),
+            compiled=compiled,
+        )
+    next_frame = 0.0
+    # (arrival tick, capture tick, ball world position, theta_enc at capture)
+    pending: list[tuple[int, int, FloatArray, float]] = []
+    every = max(1, round(opts.sample_dt * opts.control_rate))
+    rec = _Recorder()
+    log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
+    result, event_t, event_state = "completed", math.nan, (math.nan,) * 4
+    u = 0.0
+    rolled_one_way = True
+    last_report = start
+    xi_ctrl = nominal.to_internal(x0)
+    d_hat = 0.0
+    status_seen = 0
+    for k in range(n_steps + 1):
+        t = k * h
+        # Sensors at tick k.
+        counts = math.floor(xi[0] / enc_q + 0.5) if enc_q else 0
+        theta_enc = counts * enc_q if enc_q else float(xi[0])
+        out = f_out(xi, u)
+        fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
+        pos = np.asarray(out[4]).ravel()
+        if k % every == 0 or k == n_steps:
+            rec.add(t, xi, varphi, u, fn, fs, energy)
+        if k > 0:
+            lost = opts.check_contact and fn <= 0
+            slip = opts.mu is not None and abs(fs) > opts.mu * fn
+            if lost or slip or not np.all(np.isfinite(xi)):
+                kind = "contact_lost" if lost else ("slipped" if slip else "failed")
+                result, event_t = kind, t
+                event_state = (float(xi[0]), float(varphi), float(xi[2]), float(xi[3]))
+                if rec.t[-1] != t:
+                    rec.add(t, xi, varphi, u, fn, fs, energy)
+                break
+            if xi[3] * direction <= 0:
+                rolled_one_way = False
+        if k == n_steps:
+            break
+        # Camera capture at tick k; the frame arrives latency_steps later.
+        if observe and t >= next_frame - 1e-12:
+            noisy = pos + rng.normal(0.0, opts.camera_noise, 2)
+            pending.append((k + latency_steps, k, noisy, theta_enc))
+            next_frame += 1.0 / float(opts.camera_rate or 1.0)
+        # Estimate.
+        if exported is not None:
+            arrived = []
+            # One frame per call (the C API's); with a fixed latency and camera_rate <=
+            # control_rate frames never arrive two at a tick.
+            if pending and pending[0][0] <= k:
+                _, k_cap, ball, _ = pending.pop(0)
+                arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
+            u = exported.step_torque(t, float(counts), arrived[0] if arrived else None)
+            status_seen |= exported.last_status
+        else:
+            arrived = []
+            if ekf is not None:
+                if k > 0:
+                    ekf.step(u, theta_enc)
+                while pending and pending[0][0] <= k:
+                    _, k_cap, ball, th_c = pending.pop(0)
+                    ekf.camera(k - k_cap, ball, th_c)
+                    arrived.append((k_cap * h, float(ball[0]), float(ball[1])))
+                xi_ctrl = ekf.xi
+                d_hat = ekf.disturbance
+            else:
+                xi_ctrl = xi.copy()
+                if enc_q:
+                    xi_ctrl[0] = theta_enc
+                if mismatched:
+                    # The controller's geometry differs: it sees the true varphi,
+                    # mapped to its phi.
+                    xi_ctrl[1] = float(nominal.geometry.phi_from_varphi(float(varphi)))
+            # Offset-free: the plant receives u + d, so command u - d_hat.
+            u = float(torque(t, xi_ctrl)) - d_hat
+            if not math.isfinite(u):
+                u = 0.0
+            if opts.torque_limit is not None:
+                u = min(max(u, -opts.torque_limit), opts.torque_limit)
+        if log is not None:
+            log.add(k, t, theta_enc, counts if enc_q else None, u, arrived)
+        xi = np.asarray(plant_step(xi, u)).ravel()
+        if k % INTERRUPT_EVERY == 0:
+            check_interrupt()
+        if opts.progress is not None:
+            now = time.perf_counter()
+            if now - last_report > PROGRESS_EVERY_S:
+                last_report = now
+                opts.progress(t, opts.duration)
+    return LoopRun(
+        result=result,
+        ticks=k,
+        event_t=event_t,
+        event_state=event_state,
+        rolled_one_way=rolled_one_way,
+        status_seen=status_seen,
+        t=np.array(rec.t),
+        xi=np.array(rec.xi),
+        varphi=np.array(rec.varphi),
+        u=np.array(rec.u),
+        normal_force=np.array(rec.fn),
+        friction_force=np.array(rec.fs),
+        energy=np.array(rec.energy),
+        log=None if log is None else log.arrays(),
+        wall_time=time.perf_counter() - start,
     )
 
 
@@ -753,7 +785,7 @@ def _run_native(
     p_plant: FloatArray,
     rng: np.random.Generator,
     direction: float,
-) -> Any:
+) -> LoopRun | None:
     """The run in the compiled loop, or None if it cannot be built (no compiler)."""
     from butterfly_robot.simulation._realistic_native import native_loop, package_controller_files
 
