@@ -303,7 +303,7 @@ class _Problem:
         progress: Callable[[int], None] | None = None,
     ) -> None:
         p, custom, x0, build = _family(family, harmonics)
-        self.family, self.harmonics = family, harmonics
+        self.params, self.family, self.harmonics = dynamics.params, family, harmonics
         self.x0, self.build = x0, build
         self.base = ReducedDynamics(dynamics, custom, parameters=p)
         self.n = x0.size
@@ -315,7 +315,7 @@ class _Problem:
 
             self.plant_bases = [
                 ReducedDynamics(Robot(pp).dynamics, custom, parameters=p)
-                for pp in robust.plants(dynamics.params)
+                for pp in robust.plants(self.params)
             ]
         ncons = len(_constraint_names(cons, True))
         self.cobyla_constraints = [
@@ -415,7 +415,6 @@ def _design_task(key: tuple[Any, ...], method: str, args: tuple[Any, ...]) -> tu
 
 def _in_tasks(
     prob: _Problem,
-    dynamics: Dynamics,
     method: str,
     calls: list[Any],
     executor: Executor | None,
@@ -424,7 +423,8 @@ def _in_tasks(
     (:func:`butterfly_robot.cluster.run_tasks`); their metrics join ``prob``'s cache."""
     from butterfly_robot.cluster import run_tasks
 
-    key = (dynamics.params, prob.family, prob.harmonics, prob.objective, prob.cons, prob.robust)
+    # What a worker needs to build the same problem (_design_task).
+    key = (prob.params, prob.family, prob.harmonics, prob.objective, prob.cons, prob.robust)
     tasks = [(key, method, c if isinstance(c, tuple) else (c,)) for c in calls]
     out = run_tasks(_design_task, tasks, executor=executor)
     if out.lost:
@@ -470,11 +470,11 @@ def design_vhc(
     hold on every plant (:func:`~butterfly_robot.planning.robust.plant_margins`).
     ``progress(evaluations)`` is called after each new evaluation.
 
-    With ``parallel=True`` the COBYLA runs go to ``executor`` (default a local process
-    pool; :func:`butterfly_robot.cluster.run_tasks`), one task each. Every task
-    evaluates its own candidates; their caches are merged afterwards, so the result,
-    its evaluation count included, is the serial one (progress then only counts the
-    scan and the merge).
+    With ``parallel=True`` the scan (one task per start) and the COBYLA runs (one task
+    each) go to ``executor`` (default a local process pool;
+    :func:`butterfly_robot.cluster.run_tasks`). Every task evaluates its own
+    candidates; their caches are merged afterwards, so the result, its evaluation count
+    included, is the serial one (progress then only counts the merges).
 
     Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
     and a message that names the violated constraints, not with an exception.
@@ -499,13 +499,13 @@ def design_vhc(
         starts = [prob.x0 * s for s in np.linspace(0.2, 2.0, 8)]
     starts = [np.asarray(s, dtype=float) for s in starts]
     if parallel and len(starts) > 1:
-        scan = [e for part in _in_tasks(prob, dynamics, "scan", starts, executor) for e in part]
+        scan = [e for part in _in_tasks(prob, "scan", starts, executor) for e in part]
     else:
         scan = [e for s in starts for e in prob.scan(s)]
     scan.sort(key=lambda e: (not e[0], e[1]))
     firsts = [(z0, max_evaluations) for _, _, z0 in scan[:COBYLA_STARTS]]
     if parallel and len(firsts) > 1:
-        ends = _in_tasks(prob, dynamics, "cobyla", firsts, executor)
+        ends = _in_tasks(prob, "cobyla", firsts, executor)
     else:
         ends = [prob.cobyla(*a) for a in firsts]
     best: tuple[float, FloatArray, str, bool] | None = None
