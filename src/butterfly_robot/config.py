@@ -7,7 +7,8 @@ Layout (units SI, every key optional; defaults are the thesis' Table 4.1)::
     [environment] gravity
     [vhc]         family = "sine" | "fourier" | "atan", family keys
     [launch]      varphi, varphi_dot
-    [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights)
+    [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights),
+                  friction_limit                (clip the torque to keep |F_s| <= it F_n)
     [hold]        y_rad, y_dot_rad_s, i_fraction, saturation_fraction  (when a run is "held")
     [hardware]    torque_limit_Nm, friction_coefficient, friction_margin, speed_limit_rad_s
     [loop]        realistic-loop parts, each switched on by its key
@@ -50,7 +51,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "environment": ("gravity",),
     "vhc": ("family", "c", "coefficients", "k0", "k"),
     "launch": ("varphi", "varphi_dot"),
-    "control": ("q", "r"),
+    "control": ("q", "r", "friction_limit"),
     "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
     "hardware": ("torque_limit_Nm", "friction_coefficient", "friction_margin", "speed_limit_rad_s"),
     # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
@@ -84,6 +85,9 @@ LAUNCH_SPEED_MAX = 200.0
 #: these is too stiff to integrate in reasonable time (and such gains saturate the motor).
 WEIGHT_RATIO_MAX = 1e4
 R_MIN, R_MAX = 1e-6, 1e6
+#: Largest ``control.friction_limit`` (rubber on metal is about 1; beyond a few the
+#: limit never binds and is a typo).
+FRICTION_LIMIT_MAX = 5.0
 
 
 #: ``[loop]`` keys that are whole numbers.
@@ -114,12 +118,33 @@ class LaunchState:
 
 @dataclass(frozen=True)
 class ControlSettings:
-    """Weights of the stabilizing controller: ``q`` on ``x_perp = (y, y_dot, I)``, ``r`` on v."""
+    """The stabilizing controller (the ``[control]`` table).
+
+    Parameters
+    ----------
+    q, r : weights of ``x_perp = (y, y_dot, I)`` and of ``v`` in the Riccati design.
+    friction_limit : float or None
+        Friction coefficient (-) the torque keeps the ball within on the controller's
+        model: the torque is clipped into the window where ``|F_s| <= friction_limit
+        F_n`` at the estimated state (:mod:`butterfly_robot.control.friction`). Set it
+        below the robot's friction coefficient (e.g. ``hardware.friction_coefficient -
+        hardware.friction_margin``). ``None`` (default): not clipped.
+    """
 
     q: tuple[float, float, float] = (10.0, 1.0, 1.0)
     r: float = 1.0
+    friction_limit: float | None = None
 
     def __post_init__(self) -> None:
+        if self.friction_limit is not None:
+            fl = real(
+                "control.friction_limit",
+                self.friction_limit,
+                lo=0.0,
+                lo_open=True,
+                hi=FRICTION_LIMIT_MAX,
+            )
+            object.__setattr__(self, "friction_limit", fl)
         r = real("control.r", self.r, lo=R_MIN, hi=R_MAX)
         object.__setattr__(self, "r", r)
         q = self.q
@@ -342,7 +367,15 @@ class RobotConfig:
             **self.params.to_dict(),
             "vhc": self.vhc.to_config(),
             "launch": {"varphi": self.launch.varphi, "varphi_dot": self.launch.varphi_dot},
-            "control": {"q": list(self.control.q), "r": self.control.r},
+            "control": {
+                "q": list(self.control.q),
+                "r": self.control.r,
+                **(
+                    {"friction_limit": self.control.friction_limit}
+                    if self.control.friction_limit is not None
+                    else {}
+                ),
+            },
             "hold": self.hold.to_config(),
             "hardware": self.hardware.to_config(),
             **({"loop": dict(self.loop)} if self.loop else {}),

@@ -76,4 +76,9 @@ def stabilizer_from_config(config: RobotConfig, control_rate: float | None = Non
         r=config.control.r,
         control_rate=control_rate,
     )
-    return Stabilizer(robot, reduced, design, TransverseController(design))
+    return Stabilizer(
+        robot,
+        reduced,
+        design,
+        TransverseController(design, friction_limit=config.control.friction_limit),
+    )

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._checks import real
+from butterfly_robot.control.friction import check_friction_limit, clip_to_window, torque_window
 from butterfly_robot.control.riccati import (
     RiccatiSolution,
     floquet_multipliers,
@@ -155,13 +156,26 @@ class TransverseController:
     reduced : ReducedDynamics, optional
         The model the controller believes in (defaults to the design's). With model
         mismatch, pass the nominal one here and the perturbed robot to the simulator.
+    friction_limit : float, optional
+        Friction coefficient the torque keeps the ball within on that model: ``u`` is
+        clipped into the window of torques with ``|F_s| <= friction_limit F_n`` at the
+        state (:mod:`butterfly_robot.control.friction`; left as it is where no torque
+        keeps the ball rolling). ``None`` (default): no clipping.
     """
 
     name = "stabilizing"
 
-    def __init__(self, design: StabilizationDesign, reduced: ReducedDynamics | None = None) -> None:
+    def __init__(
+        self,
+        design: StabilizationDesign,
+        reduced: ReducedDynamics | None = None,
+        friction_limit: float | None = None,
+    ) -> None:
         lin = design.linearization
         self.design = design
+        self.friction_limit = (
+            None if friction_limit is None else check_friction_limit(friction_limit)
+        )
         self.reduced = reduced if reduced is not None else lin.reduced
         rd = self.reduced
         per = rd.period
@@ -219,6 +233,8 @@ class TransverseController:
         kvec = ca.vertcat(*(k(phase) for k in k_int))
         v = -ca.dot(kvec, x_perp)
         u, _, _ = TransverseLinearization._pfl(rd, xi, v)
+        if self.friction_limit is not None:
+            u = clip_to_window(u, *torque_window(s, self.friction_limit))
         self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
         self._f_torque = sx_function("u_stab_torque", [xi, rd.p], [u])
 
@@ -239,4 +255,4 @@ class TransverseController:
         return self.torque_internal(t, self.reduced.dynamics.to_internal(np.asarray(x, float)))
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, **self.design.summary()}
+        return {"name": self.name, "friction_limit": self.friction_limit, **self.design.summary()}

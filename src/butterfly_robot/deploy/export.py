@@ -261,6 +261,10 @@ def controller_c_files(
         "BFR_ENCODER_VARIANCE": (_c(q_enc**2 / 12), "encoder quantization variance (rad^2)"),
         "BFR_CAMERA_NOISE_M": (_c(observer.camera_noise), "camera noise std (m)"),
         "BFR_TORQUE_LIMIT_NM": (_c(settings.torque_limit), "torque clamp (N m)"),
+        "BFR_FRICTION_LIMIT": (
+            _c(controller.friction_limit or 0.0),
+            "torque law clipped to keep |F_s| <= this F_n on the model (0: off)",
+        ),
         "BFR_SAFE_TORQUE_NM": (_c(settings.safe_torque), "torque in a fault (N m)"),
         "BFR_CAMERA_TIMEOUT_S": (_c(settings.camera_timeout), "camera watchdog (s)"),
         "BFR_Y_LIMIT_RAD": (_c(settings.y_limit), "largest |y| before a fault (rad)"),

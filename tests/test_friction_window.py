@@ -1,0 +1,152 @@
+"""The friction window of the torque law (control.friction, control.friction_limit).
+
+The window is checked against the model's own forces (a second route: the forces at
+two torques, which are affine in the torque), the clipped law against the friction
+bound it promises, and the loop against a launch that slips without the window."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from butterfly_robot import RobotConfig
+from butterfly_robot.compiled import compiler
+from butterfly_robot.config import load_config
+from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.control.friction import torque_window
+from butterfly_robot.errors import ConfigError
+from butterfly_robot.simulation import on_constraint
+from butterfly_robot.simulation.closed_loop import (
+    _simulate_closed_loop,
+    loop_options,
+    simulate_closed_loop,
+)
+
+CONFIG = Path(__file__).resolve().parents[1] / "examples" / "recommended_defaults.toml"
+MU = 0.5
+
+
+def _config(limit: float | None) -> RobotConfig:
+    d = load_config(CONFIG).to_dict()
+    if limit is not None:
+        d["control"]["friction_limit"] = limit
+    return RobotConfig.from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def stabs():
+    return {lim: stabilizer_from_config(_config(lim), control_rate=1000.0) for lim in (None, MU)}
+
+
+def _states(n: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array([-0.3, -3.0, -3.0, 2.0]), np.array([0.3, 3.0, 3.0, 12.0])
+    return np.asarray(rng.uniform(lo, hi, size=(n, 4)), dtype=float)
+
+
+def _affine_forces(dyn, xi):
+    """``(a_n, b_n, a_s, b_s)`` from the forces at u = 0 and u = 1 (the second route)."""
+    fn, fs = dyn.constraint_forces_internal(np.stack([xi, xi]), np.array([0.0, 1.0]))
+    return fn[0], fn[1] - fn[0], fs[0], fs[1] - fs[0]
+
+
+def test_window_bounds_are_where_the_friction_need_equals_mu(stabs):
+    dyn = stabs[None].robot.dynamics
+    s = dyn.sym
+    f = ca.Function("window", [s.xi], list(torque_window(s, MU)))
+    checked = 0
+    for xi in _states(300):
+        lo, hi = (float(v) for v in f(xi))
+        a_n, b_n, a_s, b_s = _affine_forces(dyn, xi)
+        for bound in (lo, hi):
+            if not np.isfinite(bound) or lo > hi:
+                continue
+            fn, fs = a_n + b_n * bound, a_s + b_s * bound
+            # On the bound the friction need is mu, to the rounding of the forces.
+            assert abs(abs(fs) - MU * fn) <= 1e-9 * (abs(a_s) + abs(b_s) + abs(a_n) + abs(b_n))
+            checked += 1
+        if lo <= hi:
+            if np.isfinite(lo) and np.isfinite(hi):
+                inside = 0.5 * (lo + hi)
+            elif np.isfinite(lo):
+                inside = lo + 1e-3
+            else:
+                inside = hi - 1e-3 if np.isfinite(hi) else 0.0
+            assert abs(a_s + b_s * inside) <= MU * (a_n + b_n * inside)
+        else:
+            # Empty: no torque of a fine grid keeps the ball within mu.
+            u = np.linspace(-5.0, 5.0, 20001)
+            assert not np.any(np.abs(a_s + b_s * u) <= MU * (a_n + b_n * u))
+    assert checked > 50
+
+
+def test_clipped_law_keeps_its_model_within_mu_and_is_the_law_inside(stabs):
+    dyn = stabs[None].robot.dynamics
+    free, limited = stabs[None].controller, stabs[MU].controller
+    s = dyn.sym
+    f = ca.Function("window", [s.xi], list(torque_window(s, MU)))
+    clipped = unchanged = 0
+    for xi in _states(400, seed=2):
+        lo, hi = (float(v) for v in f(xi))
+        u0 = free.torque_internal(0.0, xi)
+        u1 = limited.torque_internal(0.0, xi)
+        if lo > hi or lo <= u0 <= hi:
+            assert u1 == u0  # empty window or already inside: the law itself, to the bit
+            unchanged += 1
+            continue
+        a_n, b_n, a_s, b_s = _affine_forces(dyn, xi)
+        assert abs(a_s + b_s * u1) <= MU * (a_n + b_n * u1) * (1 + 1e-9) + 1e-12
+        assert u1 in (lo, hi)
+        clipped += 1
+    assert clipped > 20 and unchanged > 20
+
+
+def _slipping_launch(stab):
+    # 10 % fast and 0.045 rad behind the constraint: the corner of the README's study
+    # where every slip of its 200 runs happens, at about 0.27 s.
+    x0 = on_constraint(stab.reduced, 0.0, 8.077026989063738 * 1.09)
+    x0[0] -= 0.045
+    return x0
+
+
+def test_the_window_keeps_a_slipping_launch_rolling(stabs):
+    cfg = _config(None)
+    opts = loop_options(cfg.loop, realistic=True, duration=1.0, mu=0.6, seed=3)
+    runs = {
+        lim: simulate_closed_loop(st.robot, st.controller, _slipping_launch(st), opts)
+        for lim, st in stabs.items()
+    }
+    assert runs[None].status == "slipped" and runs[None].t_end < 0.5
+    held = runs[MU]
+    assert held.status == "completed"
+    # The plant is 5 % off the model and the state is estimated: the need may pass the
+    # model's 0.5, not the 0.6 the ball has.
+    assert np.max(np.abs(held.friction_force) / held.normal_force) < 0.6
+
+
+@pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+def test_compiled_loop_equals_the_python_loop_with_the_window(stabs):
+    st = stabs[MU]
+    opts = loop_options(None, realistic=True, duration=0.5, mu=0.6, compiled=True)
+    native, ticks = (
+        _simulate_closed_loop(st.robot, st.controller, _slipping_launch(st), opts, None, native=n)
+        for n in (True, False)
+    )
+    assert native.status == ticks.status == "completed"
+    np.testing.assert_array_equal(native.states, ticks.states)
+    np.testing.assert_array_equal(native.u, ticks.u)
+
+
+def test_config_round_trip_and_errors():
+    cfg = _config(MU)
+    assert cfg.control.friction_limit == MU
+    assert RobotConfig.from_dict(cfg.to_dict()).control.friction_limit == MU
+    assert "friction_limit" not in _config(None).to_dict()["control"]
+    for bad in (0.0, -0.1, 50.0, "x"):
+        d = cfg.to_dict()
+        d["control"]["friction_limit"] = bad
+        with pytest.raises(ConfigError, match=r"control\.friction_limit"):
+            RobotConfig.from_dict(d)
