@@ -6,6 +6,7 @@ bound it promises, and the loop against a launch that slips without the window."
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import casadi as ca
@@ -150,3 +151,32 @@ def test_config_round_trip_and_errors():
         d["control"]["friction_limit"] = bad
         with pytest.raises(ConfigError, match=r"control\.friction_limit"):
             RobotConfig.from_dict(d)
+
+
+def test_cli_friction_limit_flag(capsys):
+    from butterfly_robot.cli.main import main
+
+    base = [
+        "simulate",
+        "--config",
+        str(CONFIG),
+        "--controller",
+        "stabilizing",
+        "--realistic",
+        "--duration",
+        "1",
+        "--theta-error",
+        "-0.045",
+        "--speed-error",
+        "0.09",
+        "--mu",
+        "0.6",
+        "--json",
+    ]
+    statuses = []
+    for extra in ([], ["--friction-limit", "0.5"]):
+        main(base + extra)
+        statuses.append(json.loads(capsys.readouterr().out)["status"])
+    assert statuses == ["slipped", "completed"]
+    assert main([*base, "--friction-limit", "-1"]) == 2
+    assert "control.friction_limit" in capsys.readouterr().err

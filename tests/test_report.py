@@ -106,6 +106,8 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     assert worst["friction"] <= hw.friction_coefficient - hw.friction_margin + 1e-6
     assert worst["torque"] <= 0.5 * hw.torque_limit + 1e-7
     assert p.within_hardware
+    # Its controller keeps the torque within the friction the design allowed the orbit.
+    assert exported.control.friction_limit == hw.friction_coefficient - hw.friction_margin
     assert rec["design"]["robust"]["ball_radius"] == MismatchSet().ball_radius
     assert rec["realistic"]["verdict"] in (
         "held",

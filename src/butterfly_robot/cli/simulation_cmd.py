@@ -41,8 +41,30 @@ def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {k: v for k, v in kw.items() if v is not None}
 
 
+def _load(args: argparse.Namespace) -> Any:
+    """The config of ``--config``, with ``--friction-limit`` in its ``[control]`` table."""
+    from dataclasses import replace
+
+    from butterfly_robot.config import ControlSettings, load_config
+
+    cfg = load_config(args.config)
+    if args.friction_limit is None:
+        return cfg
+    control = ControlSettings(cfg.control.q, cfg.control.r, args.friction_limit)
+    return replace(cfg, control=control)
+
+
+def _add_friction_limit(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--friction-limit",
+        type=float,
+        metavar="MU",
+        help="clip the stabilizing torque to keep |F_s| <= MU F_n on the controller's model "
+        "(overrides [control] friction_limit; e.g. the friction coefficient minus a margin)",
+    )
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from butterfly_robot.config import load_config
     from butterfly_robot.io import prepare_output_dir, write_folder
     from butterfly_robot.simulation import (
         FeedForward,
@@ -52,7 +74,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         simulate,
     )
 
-    cfg = load_config(args.config)
+    cfg = _load(args)
     if args.out:
         prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
@@ -184,10 +206,9 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from butterfly_robot.config import load_config
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
-    cfg = load_config(args.config)
+    cfg = _load(args)
     spec = RobustnessSpec(
         runs=args.runs,
         seed=args.seed,
@@ -304,6 +325,7 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="offset-free observer: disturbance torque random walk (N m/sqrt(s)); 0: off",
     )
     g.add_argument("--seed", type=int, help="seed of the camera noise")
+    _add_friction_limit(p)
     p.add_argument("--out", metavar="DIR", help="write run.csv, run.npz, run.json into DIR")
     p.add_argument(
         "--force",
@@ -346,5 +368,6 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="realistic loop, sampled ideal loop, or the fast continuous native loop",
     )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
+    _add_friction_limit(p)
     add_cluster_arguments(p)
     p.set_defaults(func=_cmd_robustness)

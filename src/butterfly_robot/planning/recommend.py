@@ -7,7 +7,10 @@ ball inertia and frame inertia, and ``samples`` random plants) within the config
 ``[hardware]`` table: friction need <= ``friction_coefficient - friction_margin``,
 ``|u| <= torque_fraction * torque_limit``, ``varphi_dot >= 1 rad/s`` on the orbit,
 least friction need on the worst plant (:func:`~butterfly_robot.planning.design.design_vhc`).
-``reproduce`` runs it and then stabilizes, simulates and Monte-Carlos the result.
+Its controller keeps the torque within the same friction allowance on its model
+(``[control] friction_limit``, :mod:`butterfly_robot.control.friction`), unless the
+config sets its own limit. ``reproduce`` runs it and then stabilizes, simulates and
+Monte-Carlos the result.
 """
 
 from __future__ import annotations
@@ -44,8 +47,10 @@ class RecommendedMotion:
     design : DesignResult
         The robust design (its metrics are those of the worst plant).
     config : RobotConfig or None
-        The input config with the found VHC and launch (``varphi = 0``); ``None`` when
-        no design keeps the margins (``design.message`` names the violated ones).
+        The input config with the found VHC and launch (``varphi = 0``) and, unless it
+        had one, ``control.friction_limit = friction_coefficient - friction_margin``;
+        ``None`` when no design keeps the margins (``design.message`` names the
+        violated ones).
     """
 
     design: DesignResult
@@ -113,5 +118,16 @@ def recommend_motion(
     )
     found = None
     if res.success and res.vhc is not None:
-        found = replace(config, vhc=res.vhc, launch=LaunchState(0.0, res.launch_speed))
+        control = config.control
+        if control.friction_limit is None:
+            # The controller never asks its model for more friction than the design
+            # allowed the orbit: the launch errors are what would (all the slips of the
+            # README's study happen in the first 0.3 s of the fastest launches).
+            control = replace(control, friction_limit=cons.mu_max)
+        found = replace(
+            config,
+            vhc=res.vhc,
+            launch=LaunchState(0.0, res.launch_speed),
+            control=control,
+        )
     return RecommendedMotion(res, found)

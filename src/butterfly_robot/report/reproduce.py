@@ -135,11 +135,18 @@ def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
         errs = ", ".join(f"{k} {v:.3g}" for k, v in m.items())
         return f"{r.get('t_end_s', 0):g} s: {r.get('verdict')} (last period max: {errs})"
 
+    def window(cfg: dict[str, Any]) -> str:
+        if not cfg:
+            return "n/a"
+        mu = (cfg.get("control") or {}).get("friction_limit")
+        return "off" if mu is None else f"|F_s| <= {mu:g} F_n on the model"
+
     o, ro = s.get("orbit") or {}, rec.get("orbit") or {}
     st, rst = s.get("stabilize") or {}, rec.get("stabilize") or {}
     return [
         ("VHC", motion(s["config"]), motion(rc)),
         ("launch speed (rad/s)", launch(s["config"]), launch(rc)),
+        ("friction window of the torque law", window(s["config"]), window(rc)),
         (
             "friction coefficient needed (nominal orbit)",
             o.get("friction_coefficient_required"),
