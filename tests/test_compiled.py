@@ -46,6 +46,20 @@ def test_compiled_functions_equal_the_virtual_machine(robot):
             )
 
 
+def test_first_output_caller_equals_the_full_call(robot):
+    """The integrators' lean caller gives the full call's first output to the bit, for
+    a vector and a scalar input, and keeps nothing of one call's inputs for the next."""
+    f = compile_function(robot.dynamics.f_xi_dot)
+    lean = f.first_output()
+    rng = np.random.default_rng(5)
+    states = rng.normal(size=(3, 4))
+    for xi, u in zip(states, (0.01, -0.03, 0.0), strict=True):
+        np.testing.assert_array_equal(lean(xi, u), f(xi, u)[0])
+    out = lean(states[0], 0.01)
+    lean(states[1], -0.03)
+    np.testing.assert_array_equal(out, f(states[0], 0.01)[0])  # a copy, not the buffer
+
+
 def test_compiled_model_under_scipy_equals_interpreted(robot):
     """With another SciPy method than DOP853, SciPy integrates the compiled model and
     the compiled torque: the same steps and numbers as the interpreted run."""

@@ -80,16 +80,18 @@ def test_inverse_to_machine_precision_over_many_revolutions():
 def test_inverse_of_many_points_compiled_equals_the_virtual_machine(monkeypatch):
     """Many points go through a compiled point map of g (padded chunks); the result is
     the virtual machine's to the bit, whatever the chunking."""
-    from butterfly_robot.compiled import compiler, point_map
+    from butterfly_robot.compiled import POINT_MAP_MIN, compiler, point_map
 
     if compiler() is None:
         pytest.skip("needs a C compiler")
-    varphi = np.linspace(-20.0, 20.0, 1300)  # two chunks and a padded third
+    # Two chunks and a padded third; one padded chunk (the smallest size mapped).
+    sizes = (1300, POINT_MAP_MIN)
     geo = Geometry(Butterfly(), R)
     assert point_map(geo._f_g) is not None
-    compiled = geo.phi_from_varphi(varphi)
+    compiled = [geo.phi_from_varphi(np.linspace(-20.0, 20.0, n)) for n in sizes]
     monkeypatch.setattr("butterfly_robot.compiled.point_map", lambda fn: None)
-    np.testing.assert_array_equal(compiled, geo.phi_from_varphi(varphi))
+    for n, got in zip(sizes, compiled, strict=True):
+        np.testing.assert_array_equal(got, geo.phi_from_varphi(np.linspace(-20.0, 20.0, n)))
 
 
 def test_arc_length_rate_matches_finite_difference_of_position():

@@ -28,6 +28,7 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -39,6 +40,7 @@ from butterfly_robot.errors import CompilerError
 
 __all__ = [
     "POINT_MAP_CHUNK",
+    "POINT_MAP_MIN",
     "CompiledFunction",
     "CompiledRouteWarning",
     "PointMap",
@@ -313,6 +315,24 @@ class CompiledFunction:
             raise RuntimeError(f"{self.name} failed")
         return [o.copy() for o in self._out]
 
+    def first_output(self) -> Callable[..., FloatArray]:
+        """``lambda *args: self(*args)[0]`` for scalar and 1-D inputs, with less work per
+        call (no shape checks, the entry point's arguments bound once): an integrator's
+        right-hand side is called some 10^5 times per design, and the checks were most
+        of its cost. The same numbers."""
+        ins, out = self._in, self._out[0]
+        entry, fixed = self._entry, (self._arg, self._res, self._iw, self._w, 0)
+        name = self.name
+
+        def call(*args: ArrayLike) -> FloatArray:
+            for buf, a in zip(ins, args, strict=True):
+                buf[:] = a
+            if entry(*fixed) != 0:
+                raise RuntimeError(f"{name} failed")
+            return out.copy()
+
+        return call
+
     def first(self, *args: ArrayLike) -> FloatArray:
         """The first output only (a view that the next call overwrites: copy to keep)."""
         for buf, a in zip(self._in, args, strict=True):
@@ -344,6 +364,10 @@ def compile_function(fn: ca.Function, persistent: bool = True) -> CompiledFuncti
 
 #: Points per call of a compiled :class:`PointMap`.
 POINT_MAP_CHUNK = 512
+#: Fewest points worth a point map: one padded chunk costs about what CasADi's virtual
+#: machine takes for some 50 points (its broadcast over a row costs about 2 µs per
+#: point), so from here on the map is faster.
+POINT_MAP_MIN = 128
 
 
 class PointMap:

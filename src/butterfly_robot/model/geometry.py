@@ -355,9 +355,9 @@ class Geometry:
     def _g_and_slope(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(g, g')`` at the points ``x``; many points go through a compiled point map
         (the same numbers as the virtual machine)."""
-        from butterfly_robot.compiled import POINT_MAP_CHUNK, point_map
+        from butterfly_robot.compiled import POINT_MAP_MIN, point_map
 
-        mapped = point_map(self._f_g) if x.size >= POINT_MAP_CHUNK else None
+        mapped = point_map(self._f_g) if x.size >= POINT_MAP_MIN else None
         if mapped is not None:
             gv, gp = mapped(x)
             return gv, gp

@@ -159,11 +159,7 @@ class ReducedDynamics:
             except CompilerError as exc:
                 fall_back_to_interpreted(exc)
             else:
-
-                def native(*args: Any) -> FloatArray:
-                    return compiled(*args)[0]
-
-                out = native
+                out = compiled.first_output()
         self._fast[name] = out
         return out
 
@@ -195,9 +191,9 @@ class ReducedDynamics:
         """The outputs of ``f_abg`` at the points ``flat``. Many points go through a
         compiled point map when the VHC's coefficients are inputs (the design's grids;
         the same numbers as the virtual machine)."""
-        from butterfly_robot.compiled import POINT_MAP_CHUNK, point_map
+        from butterfly_robot.compiled import POINT_MAP_MIN, point_map
 
-        many = flat.size >= POINT_MAP_CHUNK and self.p.shape[0] > 0
+        many = flat.size >= POINT_MAP_MIN and self.p.shape[0] > 0
         mapped = point_map(self.f_abg) if many else None
         if mapped is not None:
             return mapped(flat, self.parameter_values)
