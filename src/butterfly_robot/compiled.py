@@ -64,7 +64,18 @@ FloatArray = NDArray[np.float64]
 #: default where the CPU has FMA (aarch64, -march=native), which rounds differently
 #: from CasADi's virtual machine and from NumPy. Without it the two routes agree
 #: bit for bit (tested) on every machine, not only on those without FMA.
-CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
+#: ``-fno-semantic-interposition`` lets GCC inline the generated helpers (``sq``, ``fmin``)
+#: inside a library instead of calling them through the PLT, and ``-fno-math-errno``
+#: makes ``sqrt`` one instruction; neither changes a result (IEEE ``sqrt`` is correctly
+#: rounded either way).
+CFLAGS = (
+    "-O2",
+    "-shared",
+    "-fPIC",
+    "-ffp-contract=off",
+    "-fno-semantic-interposition",
+    "-fno-math-errno",
+)
 
 
 class CompiledRouteWarning(RuntimeWarning):
