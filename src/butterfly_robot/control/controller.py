@@ -219,8 +219,10 @@ class TransverseController:
         varphi = geo.g
         phase = varphi - v0 - per * ca.floor((varphi - v0) / per)
         pts = [np.linspace(0.0, per, PHASE_POINTS + 1).tolist()]
-        y_int = ca.interpolant("Ystar", "bspline", pts, ystar.tolist())
-        k_int = [ca.interpolant(f"K{j}", "bspline", pts, k_grid[:, j].tolist()) for j in range(3)]
+        # One interpolant with four outputs (Y*, K): the knot search and the basis are
+        # shared, and each output is the one-output spline's to the bit.
+        tables = np.column_stack([ystar, k_grid])
+        phase_tables = ca.interpolant("YstarK", "bspline", pts, tables.ravel(order="C").tolist())
         _, _, _, _, _, _, th, th1, _ = rd.f_abg(geo.phi, rd.p)
         y = s.theta - th
         yd = s.theta_dot - th1 * s.varphi_dot
@@ -228,9 +230,10 @@ class TransverseController:
         # (the reduced dynamics are time-reversible) and, measured, comes back to the
         # forward one; a signed I = s varphi_dot |varphi_dot| - Y* kept it rocking in a
         # well (docs/stabilization.md, "When the ball stops or reverses").
-        big_i = s.varphi_dot**2 - y_int(phase)
+        at_phase = phase_tables(phase)
+        big_i = s.varphi_dot**2 - at_phase[0]
         x_perp = ca.vertcat(y, yd, big_i)
-        kvec = ca.vertcat(*(k(phase) for k in k_int))
+        kvec = at_phase[1:4]
         v = -ca.dot(kvec, x_perp)
         u, _, _ = TransverseLinearization._pfl(rd, xi, v)
         if self.friction_limit is not None:
