@@ -51,6 +51,7 @@ __all__ = [
     "compiled_unavailable",
     "compiler",
     "fall_back_to_interpreted",
+    "first_output_function",
     "generate_c",
     "load_library",
     "point_map",
@@ -371,6 +372,23 @@ def compile_function(fn: ca.Function, persistent: bool = True) -> CompiledFuncti
     compiled = CompiledFunction(fn)
     _MEMO[id(fn)] = (fn, compiled)
     return compiled
+
+
+def first_output_function(fn: ca.Function) -> Callable[..., FloatArray]:
+    """``fn``'s first output as a 1-D array (column-major), compiled when the compiled
+    route works here (:meth:`CompiledFunction.first_output`), else CasADi's virtual
+    machine; the same numbers either way. For the right-hand sides that SciPy's
+    integrators call many times."""
+
+    def interpreted(*args: ArrayLike) -> FloatArray:
+        return np.asarray(fn(*args), dtype=float).ravel(order="F")
+
+    if use_compiled(None):
+        try:
+            return compile_function(fn).first_output()
+        except CompilerError as exc:
+            fall_back_to_interpreted(exc)
+    return interpreted
 
 
 #: Points per call of a compiled :class:`PointMap`.

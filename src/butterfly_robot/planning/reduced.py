@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from butterfly_robot.errors import CompilerError, ConvergenceError
+from butterfly_robot.errors import ConvergenceError
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.vhc import VHC, CustomVHC, check_one_directional
@@ -142,24 +142,9 @@ class ReducedDynamics:
         hit = self._fast.get(name)
         if hit is not None:
             return hit
-        fn: ca.Function = getattr(self, f"f_{name}")
-        from butterfly_robot.compiled import (
-            compile_function,
-            fall_back_to_interpreted,
-            use_compiled,
-        )
+        from butterfly_robot.compiled import first_output_function
 
-        def interpreted(*args: Any) -> FloatArray:
-            return np.asarray(fn(*args), dtype=float).ravel(order="F")
-
-        out: Callable[..., FloatArray] = interpreted
-        if use_compiled(None):
-            try:
-                compiled = compile_function(fn)
-            except CompilerError as exc:
-                fall_back_to_interpreted(exc)
-            else:
-                out = compiled.first_output()
+        out = first_output_function(getattr(self, f"f_{name}"))
         self._fast[name] = out
         return out
 

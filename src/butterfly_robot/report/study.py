@@ -196,10 +196,13 @@ def _energy_comparison(robot: Robot, duration: float) -> tuple[FloatArray, Float
     d = robot.dynamics
     xi0 = d.to_internal(np.array([0.0, 0.3, 0.0, 2.0]))
     t_eval = np.linspace(0, duration, 401)
+    from butterfly_robot.compiled import first_output_function
+
     out = []
-    for f in (d.f_xi_dot, thesis_coriolis_rhs(d)):
+    for fn in (d.f_xi_dot, thesis_coriolis_rhs(d)):
+        f = first_output_function(fn)  # the virtual machine's numbers, compiled
         sol = solve_ivp(
-            lambda t, y, f=f: np.asarray(f(y, 0.0)).ravel(),
+            lambda t, y, f=f: f(y, 0.0),
             (0, duration),
             xi0,
             method="DOP853",
