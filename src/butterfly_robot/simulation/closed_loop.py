@@ -74,12 +74,12 @@ INTERRUPT_EVERY = 100
 PROGRESS_EVERY_S = 0.5
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
-#: Default acceleration uncertainty of the observer (rad/s^2). From 30-run realistic
-#: studies of examples/robust_orbit.toml with ``[loop] observer_sigma_acc`` set
-#: (``butterfly-robot robustness --runs 30 --theta-error 0.05 --speed-error 0.1``,
-#: disturbance estimate on): held in 1/30 runs at 0.5, 13/30 at 0.1, 14/30 at 0.05,
-#: 16/30 at 0.01 (docs/decisions.md, the observer).
-SIGMA_ACC = 0.05
+#: Default acceleration uncertainty of the observer (rad/s^2). From the README's
+#: 200-run realistic studies (``python examples/sigma_sweep.py``): held in 92, 103, 116
+#: and 121 of 200 runs of examples/recommended_defaults.toml at 0.05, 0.02, 0.01 and
+#: 0.005; 114, 120, 128 and 123 of examples/robust_orbit.toml (docs/decisions.md, the
+#: observer). 0.01 is on the plateau without trusting the model to the last digit.
+SIGMA_ACC = 0.01
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
 #: Smallest camera noise std the observer assumes (m).
