@@ -32,7 +32,7 @@ def main() -> None:
     stab = stabilizer_from_config(cfg, control_rate=LoopOptions.realistic().control_rate)
     x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     mismatch = Mismatch(-0.05, -0.05, -0.05)
-    sigmas = (3.0, 1.0, 0.5, 0.3, 0.1, 0.05)
+    sigmas = (3.0, 1.0, 0.5, 0.3, 0.1, 0.05, 0.01)
     cases = [(f"sigma_acc = {s:g} rad/s^2", {"sigma_acc": s}) for s in sigmas]
     cases.append((f"no camera noise (sigma_acc = {SIGMA_ACC:g})", {"camera_noise": 1e-9}))
     print(f"{'case':<36} {'max |F_s|/F_n':>14} {'max |u| N m':>12}")

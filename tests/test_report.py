@@ -18,6 +18,7 @@ from butterfly_robot import Robot, load_config
 from butterfly_robot.cli.main import main
 from butterfly_robot.planning import plan
 from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.simulation.closed_loop import SIGMA_ACC_CALIBRATED
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
@@ -108,6 +109,8 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     assert p.within_hardware
     # Its controller keeps the torque within the friction the design allowed the orbit.
     assert exported.control.friction_limit == hw.friction_coefficient - hw.friction_margin
+    # And its observer trusts the model as a calibrated one deserves.
+    assert exported.loop["observer_sigma_acc"] == SIGMA_ACC_CALIBRATED
     assert rec["design"]["robust"]["ball_radius"] == MismatchSet().ball_radius
     assert rec["realistic"]["verdict"] in (
         "held",

@@ -41,6 +41,10 @@ def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {k: v for k, v in kw.items() if v is not None}
 
 
+#: ``[loop]`` keys that tune the observer (or the noise) without adding a part.
+OBSERVER_ONLY_KEYS = ("observer_sigma_acc", "observer_disturbance_sigma", "seed")
+
+
 def _load(args: argparse.Namespace) -> Any:
     """The config of ``--config``, with ``--friction-limit`` in its ``[control]`` table."""
     from dataclasses import replace
@@ -79,7 +83,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
-    sampled = args.realistic or bool(overrides) or bool(cfg.loop) or args.exported is not None
+    # A [loop] table that only tunes the observer switches no part of the loop on.
+    parts = set(cfg.loop) - set(OBSERVER_ONLY_KEYS)
+    sampled = args.realistic or bool(overrides) or bool(parts) or args.exported is not None
     if sampled and args.controller != "stabilizing":
         raise ValueError(
             "the realistic loop (--realistic and its flags) needs --controller stabilizing"

@@ -8,8 +8,11 @@ ball inertia and frame inertia, and ``samples`` random plants) within the config
 ``|u| <= torque_fraction * torque_limit``, ``varphi_dot >= 1 rad/s`` on the orbit,
 least friction need on the worst plant (:func:`~butterfly_robot.planning.design.design_vhc`).
 Its controller keeps the torque within the same friction allowance on its model
-(``[control] friction_limit``, :mod:`butterfly_robot.control.friction`), unless the
-config sets its own limit. ``reproduce`` runs it and then stabilizes, simulates and
+(``[control] friction_limit``, :mod:`butterfly_robot.control.friction`), and its
+observer trusts the model as the design does, within a few per cent
+(``[loop] observer_sigma_acc`` =
+:data:`~butterfly_robot.simulation.closed_loop.SIGMA_ACC_CALIBRATED`), unless the
+config sets its own. ``reproduce`` runs it and then stabilizes, simulates and
 Monte-Carlos the result.
 """
 
@@ -48,9 +51,9 @@ class RecommendedMotion:
         The robust design (its metrics are those of the worst plant).
     config : RobotConfig or None
         The input config with the found VHC and launch (``varphi = 0``) and, unless it
-        had one, ``control.friction_limit = friction_coefficient - friction_margin``;
-        ``None`` when no design keeps the margins (``design.message`` names the
-        violated ones).
+        had them, ``control.friction_limit = friction_coefficient - friction_margin``
+        and ``loop.observer_sigma_acc = SIGMA_ACC_CALIBRATED``; ``None`` when no design
+        keeps the margins (``design.message`` names the violated ones).
     """
 
     design: DesignResult
@@ -124,10 +127,16 @@ def recommend_motion(
             # allowed the orbit: the launch errors are what would (all the slips of the
             # README's study happen in the first 0.3 s of the fastest launches).
             control = replace(control, friction_limit=cons.mu_max)
+        from butterfly_robot.simulation.closed_loop import SIGMA_ACC_CALIBRATED
+
+        # The design assumes the model within +-5 % (a calibrated one): the observer may
+        # trust it that much (docs/decisions.md, the observer).
+        loop = {"observer_sigma_acc": SIGMA_ACC_CALIBRATED, **config.loop}
         found = replace(
             config,
             vhc=res.vhc,
             launch=LaunchState(0.0, res.launch_speed),
             control=control,
+            loop=loop,
         )
     return RecommendedMotion(res, found)

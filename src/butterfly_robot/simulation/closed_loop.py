@@ -74,12 +74,16 @@ INTERRUPT_EVERY = 100
 PROGRESS_EVERY_S = 0.5
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
-#: Default acceleration uncertainty of the observer (rad/s^2). From the README's
-#: 200-run realistic studies (``python examples/sigma_sweep.py``): held in 92, 103, 116
-#: and 121 of 200 runs of examples/recommended_defaults.toml at 0.05, 0.02, 0.01 and
-#: 0.005; 114, 120, 128 and 123 of examples/robust_orbit.toml (docs/decisions.md, the
-#: observer). 0.01 is on the plateau without trusting the model to the last digit.
-SIGMA_ACC = 0.01
+#: Default acceleration uncertainty of the observer (rad/s^2): what a model that has not
+#: been calibrated needs. The robot of the synthetic logs (``examples/identify_synthetic.py``:
+#: frame inertia +20 %, ball inertia -20 %) is held for 20 s at 0.05 and 0.03, and lost
+#: within 5 s at 0.02 and 0.01 (docs/decisions.md, the observer).
+SIGMA_ACC = 0.05
+#: The observer's acceleration uncertainty for a calibrated model (within the +-5 % of the
+#: robust design's mismatch set): the README's 200-run study holds 92, 103, 116 and 121
+#: runs of examples/recommended_defaults.toml at 0.05, 0.02, 0.01 and 0.005
+#: (``python examples/sigma_sweep.py``). The motion ``reproduce`` recommends uses it.
+SIGMA_ACC_CALIBRATED = 0.01
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
 #: Smallest camera noise std the observer assumes (m).
