@@ -1,7 +1,7 @@
 """Where in the sine family the realistic loop holds the orbit most often.
 
     python examples/hold_map.py [--runs 100] [--config FILE] [--c C ...] [--launch V ...]
-                                [--friction-limit MU] [--seed N]
+                                [--friction-limit MU] [--sigma-acc S] [--seed N]
 
 For each ``c`` of ``Theta = varphi - c sin(2 varphi)`` and each launch speed of a grid,
 on the robot of examples/recommended_defaults.toml (its loop, hold tolerances and
@@ -10,7 +10,8 @@ realistic study of the README (20 s runs, |y0| <= 0.05 rad, +-10 % launch speed,
 +-5 % mismatch, mu = 0.6, seed 0 or ``--seed``) with ``--runs`` runs. Motions whose launch does not
 roll one way, or whose nominal torque exceeds the 0.1 N m limit, are listed and not
 simulated. ``--friction-limit`` sets the controller's friction window
-(``[control] friction_limit``). About 3 minutes on 2 cores with the compiled loop.
+(``[control] friction_limit``), ``--sigma-acc`` the observer's model uncertainty
+(``[loop] observer_sigma_acc``). About 3 minutes on 2 cores with the compiled loop.
 """
 
 from __future__ import annotations
@@ -35,11 +36,14 @@ def main(
     launches: tuple[float, ...] = LAUNCHES,
     friction_limit: float | None = None,
     seed: int = 0,
+    sigma_acc: float | None = None,
 ) -> dict[tuple[float, float], int | None]:
     """Held runs per ``(c, launch)`` (``None``: not simulated); prints one line each."""
     base = load_config(config)
     if friction_limit is not None:
         base = replace(base, control=replace(base.control, friction_limit=friction_limit))
+    if sigma_acc is not None:
+        base = replace(base, loop={**base.loop, "observer_sigma_acc": sigma_acc})
     spec = RobustnessSpec(runs=runs, seed=seed, theta_error=0.05, speed_error=0.1)
     limit = base.hardware.torque_limit
     out: dict[tuple[float, float], int | None] = {}
@@ -79,5 +83,6 @@ if __name__ == "__main__":
     ap.add_argument("--launch", type=float, nargs="+", default=list(LAUNCHES), metavar="V")
     ap.add_argument("--friction-limit", type=float, metavar="MU")
     ap.add_argument("--seed", type=int, default=0, help="seed of the study (default 0)")
+    ap.add_argument("--sigma-acc", type=float, metavar="S")
     a = ap.parse_args()
-    main(a.config, a.runs, tuple(a.c), tuple(a.launch), a.friction_limit, a.seed)
+    main(a.config, a.runs, tuple(a.c), tuple(a.launch), a.friction_limit, a.seed, a.sigma_acc)

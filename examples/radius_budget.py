@@ -2,6 +2,7 @@
 the plant would buy.
 
     python examples/radius_budget.py [--runs 200] [--config FILE] [--friction-limit MU]
+                                     [--sigma-acc S]
 
 The README's realistic study (20 s runs, |y0| <= 0.05 rad, +-10 % launch speed,
 +-5 % mismatch of ball mass, frame inertia and ball radius, mu = 0.6, seed 0) of
@@ -89,10 +90,17 @@ def one_run(cfg_json: str, case: str, draws: list[float], seed: int) -> tuple[st
     return tuple(verdicts)
 
 
-def main(runs: int = 200, config: Path = CONFIG, friction_limit: float | None = None) -> dict:
+def main(
+    runs: int = 200,
+    config: Path = CONFIG,
+    friction_limit: float | None = None,
+    sigma_acc: float | None = None,
+) -> dict:
     cfg = load_config(config)
     if friction_limit is not None:
         cfg = replace(cfg, control=replace(cfg.control, friction_limit=friction_limit))
+    if sigma_acc is not None:
+        cfg = replace(cfg, loop={**cfg.loop, "observer_sigma_acc": sigma_acc})
     spec = RobustnessSpec(runs=runs, seed=0, theta_error=0.05, speed_error=0.1)
     seeds = run_seeds(spec)
     out = {}
@@ -114,5 +122,6 @@ if __name__ == "__main__":
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--config", type=Path, default=CONFIG)
     ap.add_argument("--friction-limit", type=float, metavar="MU")
+    ap.add_argument("--sigma-acc", type=float, metavar="S", help="[loop] observer_sigma_acc")
     a = ap.parse_args()
-    main(a.runs, a.config, a.friction_limit)
+    main(a.runs, a.config, a.friction_limit, a.sigma_acc)
