@@ -46,11 +46,14 @@ def test_compiled_functions_equal_the_virtual_machine(robot):
             )
 
 
-def test_first_output_caller_equals_the_full_call(robot):
+def test_first_output_function_equals_the_full_call(robot):
     """The integrators' lean caller gives the full call's first output to the bit, for
     a vector and a scalar input, and keeps nothing of one call's inputs for the next."""
-    f = compile_function(robot.dynamics.f_xi_dot)
-    lean = f.first_output()
+    from butterfly_robot.compiled import first_output_function
+
+    fn = robot.dynamics.f_xi_dot
+    f = compile_function(fn)
+    lean = first_output_function(fn)
     rng = np.random.default_rng(5)
     states = rng.normal(size=(3, 4))
     for xi, u in zip(states, (0.01, -0.03, 0.0), strict=True):

@@ -314,6 +314,7 @@ class CompiledFunction:
         self._iw = (ctypes.c_longlong * n_iw)()
         self._w = (ctypes.c_double * n_w)()
         self._entry = entry
+        self._fixed = (self._arg, self._res, self._iw, self._w, 0)
 
     def __call__(self, *args: ArrayLike) -> list[FloatArray]:
         if len(args) != len(self._in):
@@ -327,29 +328,14 @@ class CompiledFunction:
             raise RuntimeError(f"{self.name} failed")
         return [o.copy() for o in self._out]
 
-    def first_output(self) -> Callable[..., FloatArray]:
-        """``lambda *args: self(*args)[0]`` for scalar and 1-D inputs, with less work per
-        call (no shape checks, the entry point's arguments bound once): an integrator's
-        right-hand side is called some 10^5 times per design, and the checks were most
-        of its cost. The same numbers."""
-        ins, out = self._in, self._out[0]
-        entry, fixed = self._entry, (self._arg, self._res, self._iw, self._w, 0)
-        name = self.name
-
-        def call(*args: ArrayLike) -> FloatArray:
-            for buf, a in zip(ins, args, strict=True):
-                buf[:] = a
-            if entry(*fixed) != 0:
-                raise RuntimeError(f"{name} failed")
-            return out.copy()
-
-        return call
-
     def first(self, *args: ArrayLike) -> FloatArray:
-        """The first output only (a view that the next call overwrites: copy to keep)."""
+        """The first output only (a view that the next call overwrites: copy to keep), for
+        scalar and 1-D inputs: no shape checks and the entry point's arguments bound once,
+        because an integrator's right-hand side is called some 10^5 times per design."""
         for buf, a in zip(self._in, args, strict=True):
-            np.copyto(buf, a)
-        self._entry(self._arg, self._res, self._iw, self._w, 0)
+            buf[:] = a
+        if self._entry(*self._fixed) != 0:
+            raise RuntimeError(f"{self.name} failed")
         return self._out[0]
 
 
@@ -376,7 +362,7 @@ def compile_function(fn: ca.Function, persistent: bool = True) -> CompiledFuncti
 
 def first_output_function(fn: ca.Function) -> Callable[..., FloatArray]:
     """``fn``'s first output as a 1-D array (column-major), compiled when the compiled
-    route works here (:meth:`CompiledFunction.first_output`), else CasADi's virtual
+    route works here (:meth:`CompiledFunction.first`, copied), else CasADi's virtual
     machine; the same numbers either way. For the right-hand sides that SciPy's
     integrators call many times."""
 
@@ -385,9 +371,11 @@ def first_output_function(fn: ca.Function) -> Callable[..., FloatArray]:
 
     if use_compiled(None):
         try:
-            return compile_function(fn).first_output()
+            compiled = compile_function(fn)
         except CompilerError as exc:
             fall_back_to_interpreted(exc)
+        else:
+            return lambda *args: compiled.first(*args).copy()
     return interpreted
 
 

@@ -41,21 +41,16 @@ def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {k: v for k, v in kw.items() if v is not None}
 
 
-#: ``[loop]`` keys that tune the observer (or the noise) without adding a part.
-OBSERVER_ONLY_KEYS = ("observer_sigma_acc", "observer_disturbance_sigma", "seed")
-
-
 def _load(args: argparse.Namespace) -> Any:
     """The config of ``--config``, with ``--friction-limit`` in its ``[control]`` table."""
     from dataclasses import replace
 
-    from butterfly_robot.config import ControlSettings, load_config
+    from butterfly_robot.config import load_config
 
     cfg = load_config(args.config)
     if args.friction_limit is None:
         return cfg
-    control = ControlSettings(cfg.control.q, cfg.control.r, args.friction_limit)
-    return replace(cfg, control=control)
+    return replace(cfg, control=replace(cfg.control, friction_limit=args.friction_limit))
 
 
 def _add_friction_limit(p: argparse.ArgumentParser) -> None:
@@ -83,8 +78,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
-    # A [loop] table that only tunes the observer switches no part of the loop on.
-    parts = set(cfg.loop) - set(OBSERVER_ONLY_KEYS)
+    from butterfly_robot.simulation.closed_loop import TUNING_KEYS
+
+    parts = set(cfg.loop) - set(TUNING_KEYS)
     sampled = args.realistic or bool(overrides) or bool(parts) or args.exported is not None
     if sampled and args.controller != "stabilizing":
         raise ValueError(

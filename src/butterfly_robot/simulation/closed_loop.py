@@ -343,6 +343,9 @@ LOOP_KEYS = {
     "observer_disturbance_sigma": "disturbance_sigma",
     "seed": "seed",
 }
+#: ``[loop]`` keys that tune the observer or seed the noise without switching a part of
+#: the loop on (a table of only these leaves the ideal loop ideal).
+TUNING_KEYS = ("observer_sigma_acc", "observer_disturbance_sigma", "seed")
 _MISMATCH_KEYS = {
     "mismatch_ball_mass": "ball_mass",
     "mismatch_frame_inertia": "frame_inertia",
