@@ -124,6 +124,7 @@ def synthetic_log_set(
     frame_only_dwell: float = 2.0,
     seed: int = 1,
     directions: Sequence[float] = (1.0, -1.0),
+    sigma_acc: float | None = None,
 ) -> list[RecordedRun]:
     """Logs of a robot whose parameters differ from ``config`` by ``truth``.
 
@@ -131,7 +132,8 @@ def synthetic_log_set(
     at 120 Hz with noise and latency, quantized encoder, torque limit), one launched
     forwards and one backwards (the frame then turns the other way, for the backward
     Coulomb friction), and one frame-only speed run (:func:`frame_only_run`;
-    ``frame_only_dwell = 0``: none). ``directions`` picks the rolling runs. The
+    ``frame_only_dwell = 0``: none). ``directions`` picks the rolling runs;
+    ``sigma_acc`` the observer's model uncertainty (rad/s^2; ``None``: the default). The
     controller and observer know only ``config``.
     """
     from dataclasses import replace as dc_replace
@@ -165,6 +167,7 @@ def synthetic_log_set(
             camera_noise=tr.camera_noise,
             encoder_counts=tr.encoder_counts,
             seed=seed + k,
+            sigma_acc=sigma_acc,
         )
         res = simulate_closed_loop(stab.robot, stab.controller, x0, opts)
         run = res.measurements

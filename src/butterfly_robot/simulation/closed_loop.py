@@ -75,9 +75,10 @@ PROGRESS_EVERY_S = 0.5
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
 #: Default acceleration uncertainty of the observer (rad/s^2): what a model that has not
-#: been calibrated needs. The robot of the synthetic logs (``examples/identify_synthetic.py``:
-#: frame inertia +20 %, ball inertia -20 %) is held for 20 s at 0.05 and 0.03, and lost
-#: within 5 s at 0.02 and 0.01 (docs/decisions.md, the observer).
+#: been calibrated needs. The robot of the synthetic logs (frame inertia +20 %, ball
+#: inertia -20 %) rolls for 20 s at 0.05 and 0.03, and is lost within 5 s at 0.02 and
+#: 0.01 (``python examples/identify_synthetic.py DIR --sigma-acc S``; docs/decisions.md,
+#: the observer).
 SIGMA_ACC = 0.05
 #: The observer's acceleration uncertainty for a calibrated model (within the +-5 % of the
 #: robust design's mismatch set): the README's 200-run study holds 92, 103, 116 and 121
