@@ -11,7 +11,7 @@ realistic study of the README (20 s runs, |y0| <= 0.05 rad, +-10 % launch speed,
 roll one way, or whose nominal torque exceeds the 0.1 N m limit, are listed and not
 simulated. ``--friction-limit`` sets the controller's friction window
 (``[control] friction_limit``), ``--sigma-acc`` the observer's model uncertainty
-(``[loop] observer_sigma_acc``). About 3 minutes on 2 cores with the compiled loop.
+(``[loop] observer_sigma_acc``). The default grid takes about 25 s on 2 cores.
 """
 
 from __future__ import annotations

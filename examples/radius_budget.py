@@ -18,7 +18,7 @@ examples/recommended_defaults.toml, each case with the same draws:
 
 The last case bounds what a controller that identifies the plant on line (for
 example the ball radius from the camera's radial distance) could reach with this
-motion. About 90 s on 2 cores for 200 runs (the last case designs a controller
+motion. About 3 minutes on 2 cores for 200 runs (the last case designs a controller
 per run).
 """
 

@@ -1,6 +1,6 @@
 """The numbers of docs/stabilization.md on sampled-data design and offset-free control.
 
-    python examples/sampled_offset_free.py    # about 2 minutes
+    python examples/sampled_offset_free.py    # about 10 s
 
 1. Floquet multipliers (largest modulus) of the transverse loop on the defaults and on
    examples/robust_orbit.toml: continuous design; the same gains with the torque held

@@ -8,7 +8,7 @@ and examples/second_robot_recommended.toml) and each ``sigma_acc`` (rad/s^2, the
 observer's acceleration uncertainty, ``[loop] observer_sigma_acc``), the README's
 realistic study: 20 s runs, |y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch,
 mu = 0.6, seed 0; ``--mismatch`` changes the +-5 %. Prints the verdict counts. About
-8 s per study on 2 cores.
+6 s per study on 2 cores.
 """
 
 from __future__ import annotations

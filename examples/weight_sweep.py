@@ -6,7 +6,7 @@ For each ``r`` in (0.3, 1, 3), ``q_y`` in (10, 30) and ``q_I`` in (0.3, 1, 3)
 (``[control] q = [q_y, 1, q_I]``, ``r``), the realistic study of the README (20 s
 runs, |y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch, mu = 0.6, seed 0) on
 examples/recommended_defaults.toml, the gains designed for the torque held at 1 kHz.
-Prints the verdicts of each. About 3 minutes on 2 cores with the compiled loop.
+Prints the verdicts of each. About 2 minutes on 2 cores with the compiled loop.
 """
 
 from __future__ import annotations

@@ -38,3 +38,25 @@ def integrate_free(robot: Robot, x0, t_end: float, rtol: float = 1e-12):
     )
     assert sol.success, sol.message
     return sol
+
+
+def run_sanitized_main(exe, inputs):
+    """Feed ``inputs`` (``(t, counts, camera or None)`` per tick) to a line-protocol
+    program built with the sanitizers; returns its torques, after asserting that it
+    ended cleanly and that no sanitizer reported anything."""
+    import subprocess
+
+    lines = []
+    for t, counts, cam in inputs:
+        extra = "" if cam is None else " " + " ".join(repr(v) for v in cam)
+        lines.append(f"{t!r} {counts!r}{extra}")
+    proc = subprocess.run(
+        [str(exe)],
+        input="\n".join(lines) + "\n",
+        capture_output=True,
+        text=True,
+        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"},
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "runtime error" not in proc.stderr and "ERROR: AddressSanitizer" not in proc.stderr
+    return [float(line.split()[1]) for line in proc.stdout.splitlines()]

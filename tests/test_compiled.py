@@ -148,3 +148,31 @@ def test_realistic_loop_compiled_end_to_end_is_bit_identical():
                     np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
     assert runs[0].status == "slipped"  # the last case ends early, as it should
     assert len(list(cache_dir().glob("bfr_realistic_loop_*.so"))) == 1
+
+
+def test_transverse_errors_of_many_states_compiled_equal_the_virtual_machine(monkeypatch):
+    """A run's samples go through a compiled map of the transverse coordinates (a column
+    of 4 in, a column of 3 out, padded chunks); the numbers are the virtual machine's to
+    the bit, for several chunks and for the smallest mapped size."""
+    from butterfly_robot.compiled import POINT_MAP_MIN
+
+    stab = stabilizer_from_config(RobotConfig())
+    rng = np.random.default_rng(5)
+    ctl = stab.controller
+    for n in (1300, POINT_MAP_MIN):
+        xi = np.column_stack(
+            [
+                rng.uniform(-0.3, 0.3, n),
+                rng.uniform(-10.0, 10.0, n),
+                rng.uniform(-1.0, 1.0, n),
+                rng.uniform(2.0, 6.0, n),
+            ]
+        )
+        got = ctl.transverse_internal(xi)
+        monkeypatch.setattr("butterfly_robot.control.controller.point_map", lambda fn: None)
+        want = ctl.transverse_internal(xi)
+        monkeypatch.undo()
+        assert got.shape == want.shape == (n, 3)
+        np.testing.assert_array_equal(got, want)
+        # One state: the virtual machine, the same numbers.
+        np.testing.assert_array_equal(ctl.transverse_internal(xi[7]), want[7])

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_sanitized_main
 
 from butterfly_robot.compiled import compiler
 from butterfly_robot.config import load_config
@@ -152,21 +153,7 @@ def test_sil_twenty_seconds_equal_and_sanitized_main_agrees(setup, tmp_path):
     # The line-protocol program, built with AddressSanitizer and UBSan, fed the same
     # measurements, answers the same torques without a report.
     exe = build_program(setup[1], tmp_path / "bfr_main_asan", sanitize=True)
-    lines = []
-    for t, counts, cam in rec.inputs:
-        extra = "" if cam is None else " " + " ".join(repr(v) for v in cam)
-        lines.append(f"{t!r} {counts!r}{extra}")
-    proc = subprocess.run(
-        [str(exe)],
-        input="\n".join(lines) + "\n",
-        capture_output=True,
-        text=True,
-        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"},
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "runtime error" not in proc.stderr and "ERROR: AddressSanitizer" not in proc.stderr
-    torques = [float(line.split()[1]) for line in proc.stdout.splitlines()]
-    assert torques == rec.torques
+    assert run_sanitized_main(exe, rec.inputs) == rec.torques
 
 
 @pytest.mark.slow

@@ -54,15 +54,37 @@ def test_hold_budget_radius_is_unmatched(capsys):
 
 
 @pytest.mark.slow
-def test_plant_substeps_fourth_order_and_the_chosen_counts_are_small(capsys):
-    """RK4's local error falls by about 2^5 per halving of the substep (at least 8 times,
-    measured 16 on varphi_dot, where the friction's tanh is least smooth), and the
-    substeps the loop uses err far below the hold tolerance of 0.1 rad/s even if every
-    period of a 20 s run erred the same way."""
+def test_plant_substeps_orders_and_the_chosen_counts_are_small(capsys):
+    """Over one period in n substeps, RK4 (the plant) errs as n^-4 and Kutta's
+    third-order method (the observer) as n^-3: each halving of the substep divides the
+    error by about 16 and 8 (asserted: more than 8 and 4; measured 16 and 8 on
+    varphi_dot). The plant's substeps err far below the hold tolerance of 0.1 rad/s even
+    if every period of a 20 s run erred the same way; the observer's step errs, as an
+    acceleration, less than a tenth of the uncertainty its calibrated filter assumes."""
     from butterfly_robot.control.observer import FILTER_SUBSTEPS
-    from butterfly_robot.simulation.closed_loop import PLANT_SUBSTEPS
+    from butterfly_robot.simulation.closed_loop import PLANT_SUBSTEPS, SIGMA_ACC_CALIBRATED
 
     err = load("plant_substeps").main(duration=5.0, every=50)
-    for errs, chosen in ((err["plant"], PLANT_SUBSTEPS), (err["observer"], FILTER_SUBSTEPS)):
-        assert errs[1][3] > 8 * errs[2][3] > 64 * errs[4][3] > 0
-        assert 20_000 * errs[chosen][3] < 0.01 * 0.1
+    for errs, ratio in ((err["plant"], 8), (err["observer"], 4)):
+        assert errs[1][3] > ratio * errs[2][3] > ratio**2 * errs[4][3] > 0
+    assert 20_000 * err["plant"][PLANT_SUBSTEPS][3] < 0.01 * 0.1
+    period = 1e-3
+    assert err["observer"][FILTER_SUBSTEPS][3] / period < 0.1 * SIGMA_ACC_CALIBRATED
+
+
+def test_radius_estimation_configs_and_a_short_study():
+    mod = load("radius_estimation")
+    path = EXAMPLES / "fast_sine.toml"
+    off, on = (mod.as_reproduce_runs_it(path, r, 1.0) for r in (False, True))
+    assert "observer_radius_std" not in off.loop and on.loop["observer_radius_std"] == 0.05
+    assert off.control.friction_limit == on.control.friction_limit == 0.5
+    verdicts = mod.study(on, 4, [0])
+    assert sum(verdicts.values()) == 4
+
+
+def test_radius_gap_scan_one_motion():
+    rows = load("radius_gap_scan").scan(EXAMPLES / "fast_sine.toml", [0.2], [1.0])
+    (row,) = rows
+    # A ball 5 % off has no orbit equal to the planned one, and on this motion its
+    # nearest one is inside the tolerance (measured 0.34 at its own launch).
+    assert 0.05 < row["gap"] < 1.0 and row["friction"] < 0.6

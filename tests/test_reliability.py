@@ -507,3 +507,47 @@ def test_options_name_their_argument_and_take_numpy_scalars():
         SimulationOptions(method="Euler")
     opts = SimulationOptions(duration=np.float32(4.0), rtol=np.float64(1e-8))
     assert opts.duration == 4.0 and type(opts.duration) is float
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc")
+def test_ctrl_c_during_reproduce_leaves_no_process_and_no_folder(tmp_path):
+    """SIGINT while the recommended motion's design runs beside the configured motion's
+    steps, in a forked child with a pool of its own: exit 130, and within seconds no
+    process of the command is left (forked processes keep its command line) and no
+    report folder is there."""
+    out = tmp_path / "report_interrupted"
+    proc = subprocess.Popen(
+        [*CLI, "reproduce", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stderr is not None
+    # The design starts with the study: by the step "stabilized" its pool is at work.
+    lines = []
+    while True:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if "stabilized" in line or not line:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=30)
+    assert proc.returncode == 130, "".join(lines) + rest
+    assert "Traceback" not in rest
+
+    def ours() -> list[str]:
+        found = []
+        for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+            try:
+                text = cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if str(out) in text:
+                found.append(f"{cmdline.parent.name}: {text}")
+        return found
+
+    deadline = time.perf_counter() + 10
+    while ours() and time.perf_counter() < deadline:
+        time.sleep(0.2)
+    assert ours() == []
+    assert not out.exists()

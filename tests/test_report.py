@@ -17,8 +17,9 @@ from PIL import Image
 from butterfly_robot import Robot, load_config
 from butterfly_robot.cli.main import main
 from butterfly_robot.planning import plan
+from butterfly_robot.planning.recommend import RECOMMENDED_I_SATURATION
 from butterfly_robot.report.figures import FIGURES
-from butterfly_robot.simulation.closed_loop import SIGMA_ACC_CALIBRATED
+from butterfly_robot.simulation.closed_loop import SIGMA_ACC_RADIUS
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
@@ -109,8 +110,10 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     assert p.within_hardware
     # Its controller keeps the torque within the friction the design allowed the orbit.
     assert exported.control.friction_limit == hw.friction_coefficient - hw.friction_margin
-    # And its observer trusts the model as a calibrated one deserves.
-    assert exported.loop["observer_sigma_acc"] == SIGMA_ACC_CALIBRATED
+    # Its feedback on a ball too fast is bounded; its observer estimates the ball radius
+    # and trusts the rest of the model as a calibrated one deserves.
+    assert exported.control.i_saturation == RECOMMENDED_I_SATURATION
+    assert exported.loop["observer_sigma_acc"] == SIGMA_ACC_RADIUS
     assert rec["design"]["robust"]["ball_radius"] == MismatchSet().ball_radius
     assert rec["realistic"]["verdict"] in (
         "held",
@@ -213,3 +216,19 @@ def test_reproduce_refuses_an_existing_export_before_the_study(tmp_path, capsys)
     assert mine.read_text() == "# my notes\n"
     assert not out.exists()
     assert "does not overwrite" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_steps_beside_each_other_give_the_same_report(report, tmp_path, monkeypatch):
+    """The figures drawn in a forked child and the long runs beside their Monte-Carlos
+    give the report of the serial route: the same summary (timings aside) and the same
+    figures to the byte."""
+    monkeypatch.setattr("butterfly_robot._background.fork_available", lambda: False)
+    out = tmp_path / "serial"
+    assert main(["reproduce", "--quick", "--out", str(out)]) == 0
+    forked = json.loads((report / "summary.json").read_text())
+    serial = json.loads((out / "summary.json").read_text())
+    assert set(forked.pop("timings_s")) == set(serial.pop("timings_s"))
+    assert forked == serial
+    for png in sorted((report / "figures").glob("*.png")):
+        assert png.read_bytes() == (out / "figures" / png.name).read_bytes(), png.name

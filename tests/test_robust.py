@@ -134,3 +134,69 @@ def test_recommended_motions_are_within_the_hardware_on_the_nominal_plant(name) 
     summary = result.to_dict()
     assert summary["stays_on_frame"] and summary["rolls_one_way"]
     assert summary["friction_coefficient_required"] <= 0.5
+
+
+def test_hold_gap_closed_forms() -> None:
+    from butterfly_robot.planning.robust import hold_gap
+
+    v = np.linspace(0.0, np.pi, 201)
+    y0 = 50 + 10 * np.cos(2 * v)
+    h = np.exp(0.1 * np.sin(2 * v))
+    nominal = (v, y0, np.ones_like(v))
+    # Another orbit of the same plant (a level shift along its own H) is no gap at all.
+    assert hold_gap(nominal, (v, y0 + 3.0 * h, h)) == pytest.approx(0.0, abs=1e-9)
+    # With H = 1 an offset a cos(4 varphi) + c leaves |a| (the level takes c).
+    assert hold_gap(nominal, (v, y0 + 0.7 * np.cos(4 * v) + 2.0, np.ones_like(v))) == (
+        pytest.approx(0.7, rel=1e-9)
+    )
+
+
+def test_hold_gap_agrees_with_the_nearest_orbit_of_the_controller() -> None:
+    """Two routes to how far a ball 5 % off is from the planned orbit: the design's
+    trapezoidal quadrature (plant_orbit, hold_gap) and the integral of motion that the
+    controller's target uses (control.radius.nearest_orbit_offset)."""
+    from butterfly_robot.control.radius import nearest_orbit_offset
+    from butterfly_robot.planning.robust import hold_gap, plant_orbit
+
+    params = RobotConfig().params
+    vhc, launch = SineVHC(0.2908), 8.077
+    rd = ReducedDynamics(Robot(params).dynamics, vhc)
+    nominal = plant_orbit(rd, launch)
+    grid = np.linspace(0.0, rd.period, 1025)
+    for eps in (-0.05, 0.05):
+        ball = ReducedDynamics(Robot(params.perturbed(ball_radius=eps)).dynamics, vhc)
+        fast = hold_gap(nominal, plant_orbit(ball, launch))
+        exact = np.abs(nearest_orbit_offset(rd, 0.0, launch, grid, eps)).max()
+        assert fast == pytest.approx(exact, rel=2e-2), eps
+
+
+def test_hold_objective_needs_a_mismatch_set_and_worst_case_survives_singular_plants() -> None:
+    robot = Robot(RobotConfig().params)
+    with pytest.raises(ValueError, match="robust"):
+        design_vhc(robot.dynamics, "sine", "hold")
+    # Plants on which the VHC is singular have only alpha_min.
+    assert worst_case([{"alpha_min": -1.0}, {"alpha_min": -2.0}]) == {"alpha_min": -2.0}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [None, "second_robot.toml", "flat_frame.toml"])
+def test_recommended_motion_is_held_in_realistic_runs(name) -> None:
+    """The motion reproduce recommends (the robust design for the hold objective, the
+    radius state, the friction window, the bounded feedback on a ball too fast) on the
+    default robot, the second real robot and the default ball on a flatter frame: 40 of
+    the README's realistic runs, of which at least 38 are held (measured over 1200 runs:
+    99.7 %, 99.9 % and 99.4 %; README)."""
+    from pathlib import Path
+
+    from butterfly_robot.config import load_config
+    from butterfly_robot.planning.recommend import recommend_motion
+    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    cfg = RobotConfig() if name is None else load_config(examples / name)
+    rec = recommend_motion(cfg, parallel=True)
+    assert rec.found, rec.design.message
+    assert rec.design.objective == "hold" and rec.config.loop["observer_radius_std"] == 0.05
+    spec = RobustnessSpec(runs=40, seed=11, theta_error=0.05, speed_error=0.1)
+    res = run_robustness(rec.config, spec)
+    assert res.verdicts().get("held", 0) >= 38, res.verdicts()

@@ -251,3 +251,46 @@ def test_robustness_statistics_from_runs():
     assert res.failures() == {"slipped": 1, "rolled_back": 1, "completed_not_held": 1}
     p50 = res.final_error_percentiles((50,))["p50"]["y_rad"]
     assert p50 == pytest.approx((3e-3 + 0.02) / 2)  # the median of the 4 completed runs
+
+
+def test_stabilizer_is_memoized_by_value():
+    """Equal configs (here one through its JSON form, as a study's workers get it) give
+    the same design; another control rate or weight gives another."""
+    import json
+
+    from butterfly_robot.control import stabilizer_from_config
+
+    cfg = RobotConfig()
+    again = RobotConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    a = stabilizer_from_config(cfg, control_rate=1000.0)
+    assert stabilizer_from_config(again, control_rate=1000) is a
+    assert stabilizer_from_config(cfg, control_rate=500.0) is not a
+    other = RobotConfig.from_dict({"control": {"q": [20.0, 1.0, 1.0]}})
+    b = stabilizer_from_config(other, control_rate=1000.0)
+    assert b is not a
+    assert not np.array_equal(b.design.riccati.K, a.design.riccati.K)
+
+
+def test_filter_step_is_the_prediction_then_the_encoder_update(robot):
+    """The generated step (prediction and encoder update in one function, the update's
+    row a constant) equals the prediction followed by the generic scalar update with
+    h = e_0, to rounding; both keep P symmetric."""
+    from butterfly_robot.control.observer import _filter_step, ekf_functions, process_noise
+
+    h = 1e-3
+    settings = EKFSettings(sigma_acc=0.01, camera_noise=5e-4, disturbance_sigma=0.05)
+    step, update = ekf_functions(robot.dynamics, h, settings)
+    pred = _filter_step(robot.dynamics, h, True)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(5, 5))
+    p = a @ a.T * 1e-4 + np.eye(5) * 1e-6
+    x = np.array([0.05, 0.4, -0.2, 4.0, 1e-3])
+    u, theta_meas, r = 0.02, 0.0503, 1e-8
+    xs, ps = (np.asarray(v) for v in step(x, p, u, theta_meas, r))
+    xn, f = (np.asarray(v) for v in pred(x, u))
+    pn = f @ p @ f.T + np.diag(process_noise(h, settings))
+    e0 = np.eye(5)[0]
+    xu, pu = (np.asarray(v) for v in update(xn, pn, e0, theta_meas - xn[0, 0], r))
+    np.testing.assert_allclose(xs, xu, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(ps, pu, rtol=1e-11, atol=1e-18)
+    np.testing.assert_allclose(ps, ps.T, rtol=1e-12, atol=1e-18)

@@ -129,7 +129,8 @@ _PROBE: dict[str, str | None] = {}
 
 def compiled_unavailable() -> str | None:
     """Why the compiled route cannot be used in this process (memoized), or None."""
-    key = f"{os.environ.get('CC')}|{cache_location()}|{compiler()}"
+    # $CC and $PATH decide which compiler is found; searching for it costs 0.2 ms a call.
+    key = f"{os.environ.get('CC')}|{os.environ.get('PATH')}|{cache_location()}"
     if key not in _PROBE:
         _PROBE[key] = _probe()
     return _PROBE[key]
@@ -391,27 +392,42 @@ class PointMap:
     """``fn`` at many points as compiled C: a map of ``fn`` over :data:`POINT_MAP_CHUNK`
     points of its first input, its other inputs the same for all points.
 
-    ``fn`` takes a scalar first input and returns scalars. A call evaluates chunk by
-    chunk, the last one padded with its last point (the padding is not returned), and
-    gives the numbers of ``fn`` in CasADi's virtual machine.
+    ``fn``'s first input is a scalar or a column of ``k``; its outputs are scalars or
+    columns. A call evaluates chunk by chunk, the last one padded with its last point
+    (the padding is not returned), and gives the numbers of ``fn`` in CasADi's virtual
+    machine.
     """
 
     def __init__(self, fn: ca.Function, chunk: int = POINT_MAP_CHUNK) -> None:
+        if fn.size2_in(0) != 1 or any(fn.size2_out(i) != 1 for i in range(fn.n_out())):
+            raise ValueError(f"the first input and the outputs of {fn.name()!r} must be columns")
         fixed = list(range(1, fn.n_in()))
         self._compiled = compile_function(fn.map(f"{fn.name()}_map", "serial", chunk, fixed, []))
         self.chunk = chunk
         self.n_out = int(fn.n_out())
+        self.size_in = int(fn.size1_in(0))
+        self.size_out = tuple(int(fn.size1_out(i)) for i in range(self.n_out))
 
     def __call__(self, points: ArrayLike, *fixed: ArrayLike) -> list[FloatArray]:
-        """One 1-D array per output of ``fn``, at the flattened ``points``."""
-        flat = np.asarray(points, dtype=float).reshape(-1)
-        outs = [np.empty(flat.size) for _ in range(self.n_out)]
-        for i in range(0, flat.size, self.chunk):
-            part = flat[i : i + self.chunk]
-            full = np.pad(part, (0, self.chunk - part.size), mode="edge")
-            for out, chunk in zip(outs, self._compiled(full, *fixed), strict=True):
-                out[i : i + part.size] = chunk[: part.size]
-        return outs
+        """One array per output of ``fn`` at the points: ``(N,)`` for a scalar output,
+        ``(N, m)`` for a column of ``m``. ``points``: any shape for a scalar first input
+        (flattened), ``(N, k)`` for a column of ``k``."""
+        k = self.size_in
+        rows = np.asarray(points, dtype=float).reshape(-1, k)
+        n = rows.shape[0]
+        outs = [np.empty((n, m)) for m in self.size_out]
+        full = np.empty((self.chunk, k))
+        for i in range(0, n, self.chunk):
+            part = rows[i : i + self.chunk]
+            full[: len(part)] = part
+            full[len(part) :] = part[-1]
+            # The map's input is k x chunk, one point per column: in column-major order
+            # that is the rows of ``full`` one after another.
+            for out, m, chunk in zip(
+                outs, self.size_out, self._compiled(full.reshape(-1), *fixed), strict=True
+            ):
+                out[i : i + len(part)] = chunk.reshape(self.chunk, m)[: len(part)]
+        return [o[:, 0] if m == 1 else o for o, m in zip(outs, self.size_out, strict=True)]
 
 
 # One point map per CasADi function and process (None: the compiled route is not here).

@@ -8,7 +8,8 @@ Layout (units SI, every key optional; defaults are the thesis' Table 4.1)::
     [vhc]         family = "sine" | "fourier" | "atan", family keys
     [launch]      varphi, varphi_dot
     [control]     q = [q_y, q_ydot, q_I], r     (stabilizing controller weights),
-                  friction_limit                (clip the torque to keep |F_s| <= it F_n)
+                  friction_limit                (clip the torque to keep |F_s| <= it F_n),
+                  i_saturation                  (bound the feedback on a ball too fast)
     [hold]        y_rad, y_dot_rad_s, i_fraction, saturation_fraction  (when a run is "held")
     [hardware]    torque_limit_Nm, friction_coefficient, friction_margin, speed_limit_rad_s
     [loop]        realistic-loop parts, each switched on by its key
@@ -51,7 +52,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "environment": ("gravity",),
     "vhc": ("family", "c", "coefficients", "k0", "k"),
     "launch": ("varphi", "varphi_dot"),
-    "control": ("q", "r", "friction_limit"),
+    "control": ("q", "r", "friction_limit", "i_saturation"),
     "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
     "hardware": ("torque_limit_Nm", "friction_coefficient", "friction_margin", "speed_limit_rad_s"),
     # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
@@ -71,6 +72,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
         "mismatch_ball_inertia",
         "observer_sigma_acc",
         "observer_disturbance_sigma",
+        "observer_radius_std",
         "seed",
     ),
 }
@@ -88,6 +90,9 @@ R_MIN, R_MAX = 1e-6, 1e6
 #: Largest ``control.friction_limit`` (rubber on metal is about 1; beyond a few the
 #: limit never binds and is a typo).
 FRICTION_LIMIT_MAX = 5.0
+#: Largest ``control.i_saturation``: beyond the orbit's largest varphi_dot^2 the bound
+#: never binds on a launch the planner accepts.
+I_SATURATION_MAX = 1.0
 
 
 #: ``[loop]`` keys that are whole numbers.
@@ -129,13 +134,28 @@ class ControlSettings:
         F_n`` at the estimated state (:mod:`butterfly_robot.control.friction`). Set it
         below the robot's friction coefficient (e.g. ``hardware.friction_coefficient -
         hardware.friction_margin``). ``None`` (default): not clipped.
+    i_saturation : float or None
+        Bound (-) of the feedback on a ball that rolls too fast, as a fraction of the
+        orbit's largest ``varphi_dot^2``: the feedback uses ``L tanh(I / L)`` for
+        ``I > 0``, with ``L = i_saturation max Y*``, and ``I`` itself for ``I <= 0``
+        (a slow ball is pumped up at full gain, or it stops at a saddle). The same gains
+        near the orbit (the slope at ``I = 0`` is 1, the Floquet multipliers are
+        unchanged); a launch far too fast is slowed within the torque the design leaves
+        instead of by a jerk that throws the ball (docs/stabilization.md, "A ball
+        launched too fast"). ``None`` (default): linear feedback.
     """
 
     q: tuple[float, float, float] = (10.0, 1.0, 1.0)
     r: float = 1.0
     friction_limit: float | None = None
+    i_saturation: float | None = None
 
     def __post_init__(self) -> None:
+        if self.i_saturation is not None:
+            isat = real(
+                "control.i_saturation", self.i_saturation, lo=0.0, lo_open=True, hi=I_SATURATION_MAX
+            )
+            object.__setattr__(self, "i_saturation", isat)
         if self.friction_limit is not None:
             fl = real(
                 "control.friction_limit",
@@ -373,6 +393,11 @@ class RobotConfig:
                 **(
                     {"friction_limit": self.control.friction_limit}
                     if self.control.friction_limit is not None
+                    else {}
+                ),
+                **(
+                    {"i_saturation": self.control.i_saturation}
+                    if self.control.i_saturation is not None
                     else {}
                 ),
             },

@@ -195,7 +195,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
     p.add_argument("--family", choices=("sine", "fourier", "atan"), default="sine")
     p.add_argument("--harmonics", type=int, default=2, help="terms of fourier/atan (default 2)")
     p.add_argument(
-        "--objective", choices=("peak_speed", "friction", "torque", "weighted"), default="friction"
+        "--objective",
+        # planning.design.OBJECTIVES, spelled out: the CLI imports no model to parse.
+        choices=("peak_speed", "friction", "torque", "weighted", "hold"),
+        default="friction",
+        help="what to minimize (default friction); hold, with --robust: the largest "
+        "distance of any plant's nearest orbit from the planned one",
     )
     p.add_argument(
         "--weights",

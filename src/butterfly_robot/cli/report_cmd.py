@@ -38,12 +38,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
     rec = res.summary.get("recommended") or {}
     if rec.get("found"):
-        held = (rec.get("robustness") or {}).get("success_rate")
+        mc = rec.get("robustness") or {}
+        held, runs = (mc.get("verdicts") or {}).get("held", 0), mc.get("runs", 0)
         verdict = (rec.get("realistic") or {}).get("verdict")
+        # The count, not a rounded percentage: 197 of 200 is neither 98 % nor 99 %.
         print(
             f"recommended motion: {rec['config']['vhc']}, launch "
             f"{rec['config']['launch']['varphi_dot']:.6g} rad/s; long realistic run {verdict}, "
-            f"Monte-Carlo held in {held:.0%} of runs"
+            f"Monte-Carlo: {held} of {runs} runs held ({100 * held / max(runs, 1):.1f} %)"
         )
         if args.export:
             print(f"wrote {args.export}")

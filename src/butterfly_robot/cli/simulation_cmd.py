@@ -28,6 +28,7 @@ _LOOP_FLAGS = {
     "viscous": "viscous",
     "sigma_acc": "sigma_acc",
     "disturbance_sigma": "disturbance_sigma",
+    "radius_std": "radius_std",
     "seed": "seed",
 }
 
@@ -42,24 +43,37 @@ def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _load(args: argparse.Namespace) -> Any:
-    """The config of ``--config``, with ``--friction-limit`` in its ``[control]`` table."""
+    """The config of ``--config``, with ``--friction-limit`` and ``--i-saturation`` in its
+    ``[control]`` table."""
     from dataclasses import replace
 
     from butterfly_robot.config import load_config
 
     cfg = load_config(args.config)
-    if args.friction_limit is None:
-        return cfg
-    return replace(cfg, control=replace(cfg.control, friction_limit=args.friction_limit))
+    control = cfg.control
+    if args.friction_limit is not None:
+        control = replace(control, friction_limit=args.friction_limit)
+    if args.i_saturation is not None:
+        # 0 on the command line turns off a bound the config sets.
+        control = replace(control, i_saturation=args.i_saturation or None)
+    return cfg if control is cfg.control else replace(cfg, control=control)
 
 
 def _add_friction_limit(p: argparse.ArgumentParser) -> None:
+    """The torque-law options of ``[control]`` that ``simulate`` and ``robustness`` share."""
     p.add_argument(
         "--friction-limit",
         type=float,
         metavar="MU",
         help="clip the stabilizing torque to keep |F_s| <= MU F_n on the controller's model "
         "(overrides [control] friction_limit; e.g. the friction coefficient minus a margin)",
+    )
+    p.add_argument(
+        "--i-saturation",
+        type=float,
+        metavar="F",
+        help="bound the feedback on a ball too fast at F times the orbit's largest "
+        "varphi_dot^2 (overrides [control] i_saturation; e.g. 0.08; 0: linear)",
     )
 
 
@@ -325,6 +339,13 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         type=float,
         metavar="NM_RT_S",
         help="offset-free observer: disturbance torque random walk (N m/sqrt(s)); 0: off",
+    )
+    g.add_argument(
+        "--radius-std",
+        type=float,
+        metavar="REL",
+        help="observer also estimates the ball radius, prior std of its relative error "
+        "(e.g. 0.05); 0: off",
     )
     g.add_argument("--seed", type=int, help="seed of the camera noise")
     _add_friction_limit(p)

@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._checks import real
+from butterfly_robot.compiled import POINT_MAP_MIN, point_map
+from butterfly_robot.config import I_SATURATION_MAX
 from butterfly_robot.control.friction import check_friction_limit, clip_to_window, torque_window
 from butterfly_robot.control.riccati import (
     RiccatiSolution,
@@ -25,7 +27,7 @@ from butterfly_robot.control.riccati import (
     solve_periodic_riccati,
 )
 from butterfly_robot.control.sampled import design_sampled, sampled_multipliers
-from butterfly_robot.control.transverse import TransverseLinearization
+from butterfly_robot.control.transverse import TransverseLinearization, pfl_torque
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.planning.reduced import ReducedDynamics
 
@@ -161,6 +163,12 @@ class TransverseController:
         clipped into the window of torques with ``|F_s| <= friction_limit F_n`` at the
         state (:mod:`butterfly_robot.control.friction`; left as it is where no torque
         keeps the ball rolling). ``None`` (default): no clipping.
+    i_saturation : float, optional
+        Bound of the feedback on a ball too fast, as a fraction of the orbit's largest
+        ``Y*``: ``v = -K (y, y_dot, sat(I))`` with ``sat(I) = L tanh(I / L)`` for
+        ``I > 0`` and ``I`` for ``I <= 0``, ``L = i_saturation max Y*`` (rad^2/s^2;
+        :attr:`i_limit`). ``sat`` has slope 1 at 0, so the gains, the linearization and
+        the Floquet multipliers are those of the linear law. ``None`` (default): linear.
     """
 
     name = "stabilizing"
@@ -170,11 +178,25 @@ class TransverseController:
         design: StabilizationDesign,
         reduced: ReducedDynamics | None = None,
         friction_limit: float | None = None,
+        i_saturation: float | None = None,
     ) -> None:
         lin = design.linearization
         self.design = design
         self.friction_limit = (
             None if friction_limit is None else check_friction_limit(friction_limit)
+        )
+        self.i_saturation = (
+            None
+            if i_saturation is None
+            else real(
+                "i_saturation",
+                i_saturation,
+                lo=0.0,
+                lo_open=True,
+                hi=I_SATURATION_MAX,
+                error=ValueError,
+                label="`i_saturation` (`control.i_saturation`)",
+            )
         )
         self.reduced = reduced if reduced is not None else lin.reduced
         rd = self.reduced
@@ -213,33 +235,115 @@ class TransverseController:
         ystar[-1] = ystar[0]
         self.gain_table = k_grid
         self.speed_squared_table = ystar
-        s = rd.dynamics.sym
-        xi = s.xi
-        geo = s.geo
-        varphi = geo.g
+        #: ``L`` of ``sat(I)`` (rad^2/s^2), ``None`` for the linear law.
+        self.i_limit = None if self.i_saturation is None else self.i_saturation * float(ystar.max())
+        xi, u, x_perp = self._law()
+        self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
+        self._f_torque = sx_function("u_stab_torque", [xi, rd.p], [u])
+        self._f_perp = sx_function("x_perp", [xi, rd.p], [x_perp])
+        self._radius_fn: ca.Function | None = None
+        self._radius_table: FloatArray | None = None
+
+    def _phase_tables(self, varphi: ca.SX, extra: list[FloatArray]) -> ca.SX:
+        """``(Y*, K1, K2, K3, *extra)`` at the phase of ``varphi``, as one expression."""
+        v0, per = self.phase_origin, self.period
         phase = varphi - v0 - per * ca.floor((varphi - v0) / per)
         pts = [np.linspace(0.0, per, PHASE_POINTS + 1).tolist()]
-        # One interpolant with four outputs (Y*, K): the knot search and the basis are
-        # shared, and each output is the one-output spline's to the bit.
-        tables = np.column_stack([ystar, k_grid])
-        phase_tables = ca.interpolant("YstarK", "bspline", pts, tables.ravel(order="C").tolist())
-        _, _, _, _, _, _, th, th1, _ = rd.f_abg(geo.phi, rd.p)
+        # One interpolant with four outputs (Y*, K) (more with extra columns): the knot
+        # search and the basis are shared, and each output is the one-output spline's to
+        # the bit.
+        tables = np.column_stack([self.speed_squared_table, self.gain_table, *extra])
+        name = "YstarK" if not extra else "YstarK_extra"
+        phase_tables = ca.interpolant(name, "bspline", pts, tables.ravel(order="C").tolist())
+        return phase_tables(phase)
+
+    def _saturated(self, big_i: ca.SX) -> ca.SX:
+        """``sat(I)`` of the feedback (see the class doc): bounded on the fast side only,
+        because a slow ball must be pumped up at full gain before the next saddle."""
+        if self.i_limit is None:
+            return big_i
+        lim = self.i_limit
+        return ca.if_else(big_i > 0, lim * ca.tanh(big_i / lim), big_i)
+
+    def _law(self) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(xi, u, x_perp)``: the torque law on the nominal model, as expressions."""
+        rd = self.reduced
+        s = rd.dynamics.sym
+        xi = s.xi
+        at_phase = self._phase_tables(s.geo.g, [])
+        _, _, _, _, _, _, th, th1, _ = rd.f_abg(s.geo.phi, rd.p)
         y = s.theta - th
         yd = s.theta_dot - th1 * s.varphi_dot
         # Unsigned on purpose: a ball that reverses is steered along the mirrored orbit
         # (the reduced dynamics are time-reversible) and, measured, comes back to the
         # forward one; a signed I = s varphi_dot |varphi_dot| - Y* kept it rocking in a
         # well (docs/stabilization.md, "When the ball stops or reverses").
-        at_phase = phase_tables(phase)
         big_i = s.varphi_dot**2 - at_phase[0]
         x_perp = ca.vertcat(y, yd, big_i)
-        kvec = at_phase[1:4]
-        v = -ca.dot(kvec, x_perp)
+        v = -ca.dot(at_phase[1:4], ca.vertcat(y, yd, self._saturated(big_i)))
         u, _, _ = TransverseLinearization._pfl(rd, xi, v)
         if self.friction_limit is not None:
             u = clip_to_window(u, *torque_window(s, self.friction_limit))
-        self.f_u = sx_function("u_stab", [xi, rd.p], [u, x_perp])
-        self._f_torque = sx_function("u_stab_torque", [xi, rd.p], [u])
+        return xi, u, x_perp
+
+    def _radius_law(self) -> ca.Function:
+        """:meth:`radius_torque_function`, built: the law of :meth:`_law` with every
+        model quantity on the ball of radius ``R_b (1 + eps)`` and the target orbit
+        moved to that ball's nearest one."""
+        from butterfly_robot.control.radius import ball_model
+
+        rd = self.reduced
+        ball = ball_model(rd.dynamics.params)
+        sp, eps, on_ball = ball.sym, ball.eps, ball.on_ball
+        xi = sp.xi
+        varphi = on_ball(sp.geo.g)
+        table = self.radius_sensitivity_table
+        at_phase = self._phase_tables(varphi, [table[:, 0], table[:, 1]])
+        th, th1, th2 = rd.f_theta(varphi, rd.p)
+        y = xi[0] - th
+        yd = xi[2] - th1 * xi[3]
+        big_i = xi[3] ** 2 - at_phase[0]
+        x_perp = ca.vertcat(y, yd, big_i)
+        offset = eps * (at_phase[4] + eps * at_phase[5])
+        v = -ca.dot(at_phase[1:4], ca.vertcat(y, yd, self._saturated(big_i - offset)))
+        # y_dd = v on that ball's model.
+        cq = on_ball(sp.coriolis @ sp.q_dot + sp.gravity)
+        u, _, _ = pfl_torque(on_ball(sp.mass), cq, th1, th2, xi[3], v)
+        if self.friction_limit is not None:
+            lo, hi = torque_window(sp, self.friction_limit)
+            u = clip_to_window(u, on_ball(lo), on_ball(hi))
+        return sx_function("u_stab_radius", [xi, rd.p, eps], [u, x_perp])
+
+    @property
+    def radius_sensitivity_table(self) -> FloatArray:
+        """``(S1, S2)`` at ``phase_grid``, shape ``(N + 1, 2)`` (rad^2/s^2 per unit and
+        per unit squared of the relative radius error): on a ball of radius
+        ``R_b (1 + eps)`` the orbit nearest the planned one is about
+        ``Y* + eps S1 + eps^2 S2`` (:mod:`butterfly_robot.control.radius`). Computed on
+        first use (about 0.4 s)."""
+        if self._radius_table is None:
+            from butterfly_robot.control.radius import radius_sensitivity
+
+            lin = self.design.linearization
+            table = radius_sensitivity(
+                self.reduced, lin.varphi0, lin.varphi_dot0, self.phase_origin + self.phase_grid
+            )
+            table[-1] = table[0]  # one phase, as the other tables
+            self._radius_table = table
+        return self._radius_table
+
+    def radius_torque_function(self) -> ca.Function:
+        """``(u, x_perp) = u_stab_radius(xi, p, eps)``: the torque law for a ball whose
+        relative radius error is estimated as ``eps``, at the internal state ``xi`` on
+        that ball's geometry (the observer's, :class:`~butterfly_robot.control.observer.
+        LatencyEKF` with a radius state). It holds the orbit of that ball nearest the
+        planned one, ``v = -K (y, y_dot, I - eps S1 - eps^2 S2)``
+        (:attr:`radius_sensitivity_table`), with the partial feedback linearization and
+        the friction window on that ball's model; ``x_perp`` is against the planned
+        orbit. At ``eps = 0`` it is the law of :attr:`f_u` (to rounding)."""
+        if self._radius_fn is None:
+            self._radius_fn = self._radius_law()
+        return self._radius_fn
 
     def torque_internal(self, t: float, xi: FloatArray) -> float:
         return float(self.f_u(xi, self.reduced.parameter_values)[0])
@@ -249,13 +353,24 @@ class TransverseController:
         return self._f_torque, self.reduced.parameter_values
 
     def transverse_internal(self, xi: ArrayLike) -> FloatArray:
-        """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``."""
+        """``x_perp = (y, y_dot, I)`` at internal states ``(4,)`` or ``(N, 4)``; the same
+        numbers through a compiled map for many states (a run's samples)."""
         arr = np.asarray(xi, dtype=float)
-        out = np.asarray(self.f_u(arr.reshape(-1, 4).T, self.reduced.parameter_values)[1])
-        return out.T.reshape((*arr.shape[:-1], 3))
+        rows = arr.reshape(-1, 4)
+        mapped = point_map(self._f_perp) if len(rows) >= POINT_MAP_MIN else None
+        if mapped is not None:
+            out = mapped(rows, self.reduced.parameter_values)[0]
+        else:
+            out = np.asarray(self._f_perp(rows.T, self.reduced.parameter_values)).T
+        return out.reshape((*arr.shape[:-1], 3))
 
     def __call__(self, t: float, x: FloatArray) -> float:
         return self.torque_internal(t, self.reduced.dynamics.to_internal(np.asarray(x, float)))
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "friction_limit": self.friction_limit, **self.design.summary()}
+        return {
+            "name": self.name,
+            "friction_limit": self.friction_limit,
+            "i_saturation": self.i_saturation,
+            **self.design.summary(),
+        }

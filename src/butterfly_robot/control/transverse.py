@@ -54,6 +54,23 @@ __all__ = ["TransverseLinearization"]
 FloatArray = NDArray[np.float64]
 
 
+def pfl_torque(
+    mass: Any, cq: Any, th1: Any, th2: Any, varphi_dot: Any, v: Any
+) -> tuple[Any, Any, Any]:
+    """``(u, q_dd, L b)``: the torque that gives ``y_dd = v`` under the VHC, from the
+    model's mass matrix ``M``, ``C q_dot + G`` and ``Theta'``, ``Theta''`` at the state
+    (CasADi expressions). With ``q_dd = a + b u``, ``a = -M^-1 (C q_dot + G)``,
+    ``b = M^-1 (1, 0)`` and ``L = (1, -Theta')``: ``u = (v - L a + Theta'' varphi_dot^2)
+    / (L b)``."""
+    minv = ca.inv(mass)
+    a = -minv @ cq
+    b = minv @ ca.DM([1, 0])
+    lvec = ca.horzcat(1, -th1)
+    lb = lvec @ b
+    u = (v - lvec @ a + th2 * varphi_dot**2) / lb
+    return u, a + b * u, lb
+
+
 class TransverseLinearization:
     """The linear periodic transverse system along the orbit through a launch.
 
@@ -114,13 +131,7 @@ class TransverseLinearization:
         mass = ca.substitute(s.mass, sub_from, xi)
         cq = ca.substitute(s.coriolis @ s.q_dot + s.gravity, sub_from, xi)
         _, _, _, _, _, _, _, th1, th2 = reduced.f_abg(xi[1], reduced.p)
-        minv = ca.inv(mass)
-        a = -minv @ cq
-        b = minv @ ca.DM([1, 0])
-        lvec = ca.horzcat(1, -th1)
-        lb = lvec @ b
-        u = (v - lvec @ a + th2 * xi[3] ** 2) / lb
-        return u, a + b * u, lb
+        return pfl_torque(mass, cq, th1, th2, xi[3], v)
 
     # -- along the orbit ---------------------------------------------------------------
     def orbit_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -71,6 +71,7 @@ def sources_from_config(
     """The exported files for ``config``: the motion ``stabilize`` designs (gains for the
     torque held at ``settings.control_rate``) and the realistic loop's observer, with
     its ``[loop]`` settings (``observer_sigma_acc``, ``observer_disturbance_sigma``,
+    ``observer_radius_std``,
     ``camera_noise_m``, ``encoder_counts``). The torque limit defaults to
     ``[hardware] torque_limit_Nm``. ``stabilizer``: the design for ``config`` at
     ``settings.control_rate`` if already built (it is not checked)."""

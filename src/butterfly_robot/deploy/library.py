@@ -118,6 +118,7 @@ class _Output(ctypes.Structure):
         ("torque_Nm", ctypes.c_double),
         ("state", ctypes.c_double * 4),
         ("disturbance_Nm", ctypes.c_double),
+        ("radius_error", ctypes.c_double),
         ("transverse", ctypes.c_double * 3),
         ("phase_rad", ctypes.c_double),
         ("status", ctypes.c_int),
@@ -127,7 +128,8 @@ class _Output(ctypes.Structure):
 @dataclass(frozen=True)
 class StepOutput:
     """One ``bfr_step``: torque (N m), estimate ``(theta, varphi, theta_dot, varphi_dot)``,
-    disturbance (N m), ``x_perp = (y, y_dot, I)``, phase (rad) and status bits."""
+    disturbance (N m), ``x_perp = (y, y_dot, I)``, phase (rad), status bits and the
+    estimated relative ball-radius error (0 without the radius state)."""
 
     torque: float
     state: tuple[float, float, float, float]
@@ -135,6 +137,7 @@ class StepOutput:
     transverse: tuple[float, float, float]
     phase: float
     status: int
+    radius_error: float = 0.0
 
     @property
     def faults(self) -> list[str]:
@@ -236,6 +239,7 @@ class ExportedController:
             (float(tr[0]), float(tr[1]), float(tr[2])),
             float(o.phase_rad),
             int(o.status),
+            float(o.radius_error),
         )
 
     def step(

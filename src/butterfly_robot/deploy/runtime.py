@@ -145,8 +145,16 @@ class PythonController:
         if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.p))):
             self._faults |= DIVERGED
         else:
-            varphi = float(self.stabilizer.robot.dynamics.geometry.g(float(xi[1])))
-            out = self._ctl.f_u(xi, self._p)
+            varphi = (
+                ekf.varphi
+                if ekf.radius
+                else float(self.stabilizer.robot.dynamics.geometry.g(float(xi[1])))
+            )
+            out = (
+                self._ctl.radius_torque_function()(xi, self._p, ekf.radius_error)
+                if ekf.radius
+                else self._ctl.f_u(xi, self._p)
+            )
             u = float(out[0])
             x_perp = np.asarray(out[1], dtype=float).ravel()
             if not math.isfinite(u) or not abs(x_perp[0]) <= s.y_limit:
@@ -172,5 +180,6 @@ class PythonController:
             (float(x_perp[0]), float(x_perp[1]), float(x_perp[2])),
             d - period * math.floor(d / period) if math.isfinite(d) else math.nan,
             self._faults | warn,
+            ekf.radius_error,
         )
         return u

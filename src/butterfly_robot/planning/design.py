@@ -45,7 +45,13 @@ from butterfly_robot.planning.feasibility import (
 )
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
 from butterfly_robot.planning.reduced import ReducedDynamics
-from butterfly_robot.planning.robust import MismatchSet, plant_margins, worst_case
+from butterfly_robot.planning.robust import (
+    MismatchSet,
+    hold_gap,
+    plant_margins,
+    plant_orbit,
+    worst_case,
+)
 from butterfly_robot.planning.vhc import VHC, AtanVHC, CustomVHC, FourierVHC, SineVHC
 
 __all__ = [
@@ -59,7 +65,14 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-OBJECTIVES = ("peak_speed", "friction", "torque", "weighted")
+#: What a design minimizes. ``hold`` (robust designs only): ``hold_gap``, the largest
+#: distance from the planned orbit of the orbit nearest it of the same ball
+#: ``1 +- ball_radius`` times as large (the mismatch set's radius error, the inertia
+#: scaling with the radius squared), over the planned orbit's largest varphi_dot^2
+#: (:func:`~butterfly_robot.planning.robust.hold_gap`). It is how far the controller of
+#: an observer that estimates the radius moves its target (``control/radius.py``), out
+#: of the ``held`` tolerance on ``I``, ``hold.i_fraction`` (0.02) of the same peak.
+OBJECTIVES = ("peak_speed", "friction", "torque", "weighted", "hold")
 #: Samples of the orbit on which objectives and constraints are evaluated.
 ORBIT_POINTS = 401
 #: Samples for the reported metrics of the optimum (peaks are sharp).
@@ -68,6 +81,15 @@ REPORT_POINTS = 4001
 LAUNCH_MARGINS = (0.1, 0.4, 0.9)
 #: COBYLA runs, from the best points of the pre-scan.
 COBYLA_STARTS = 2
+#: COBYLA's tolerance (its last trust-region radius, in the coefficients and the launch
+#: speed in rad/s).
+COBYLA_TOL = 1e-7
+#: The same for the ``hold`` objective. Its gap is a minimax over the period, kinked
+#: where the largest deviation moves, and COBYLA creeps along the kink: at 1e-5 the
+#: default robot's design took 377 evaluations, at 1e-4 116, and the two optima
+#: (c = 0.2716 at 8.419 rad/s, c = 0.2690 at 8.484 rad/s, gaps 0.00637 and 0.00636)
+#: held 1192 and 1193 of the same 1200 realistic runs (docs/stabilization.md).
+COBYLA_TOL_HOLD = 1e-4
 #: Penalty value of a constraint where no rolling orbit exists.
 NO_ORBIT = -1.0
 #: Fewest COBYLA iterations per start that can move off the start point.
@@ -262,6 +284,8 @@ def periodic_peak(y: FloatArray) -> float:
 def _objective_value(objective: str, m: dict[str, float], w: tuple[float, float, float]) -> float:
     if objective == "weighted":
         return w[0] * m["peak_speed"] / 10 + w[1] * m["friction"] + w[2] * m["torque"] / 0.1
+    if objective == "hold":
+        return m.get("hold_gap", 10.0)  # no orbit on some plant: far worse than any gap
     key = {"peak_speed": "peak_speed", "friction": "friction", "torque": "torque"}[objective]
     return m[key]
 
@@ -310,12 +334,21 @@ class _Problem:
         self.objective, self.cons, self.robust, self.progress = objective, cons, robust, progress
         self.cache: dict[tuple[float, ...], dict[str, float]] = {}
         self.plant_bases: list[ReducedDynamics] = []
+        self.radius_bases: list[ReducedDynamics] = []
         if robust is not None:
             from butterfly_robot.model.robot import Robot
 
             self.plant_bases = [
                 ReducedDynamics(Robot(pp).dynamics, custom, parameters=p)
                 for pp in robust.plants(self.params)
+            ]
+            # The same ball, larger and smaller (as RobotParameters.perturbed).
+            self.radius_bases = [
+                ReducedDynamics(
+                    Robot(self.params.perturbed(ball_radius=e)).dynamics, custom, parameters=p
+                )
+                for e in (robust.ball_radius, -robust.ball_radius)
+                if robust.ball_radius > 0
             ]
         ncons = len(_constraint_names(cons, True))
         self.cobyla_constraints = [
@@ -333,6 +366,13 @@ class _Problem:
         launches = [float(z[n]), float(z[n]) * (1 - e), float(z[n]) * (1 + e)]
         per_plant = [plant_margins(b.with_parameters(z[:n]), launches) for b in self.plant_bases]
         m = worst_case([mm for pm in per_plant for mm in pm])
+        if "friction" in m and self.radius_bases:
+            bases = [self.plant_bases[0], *self.radius_bases]
+            orbits = [plant_orbit(b.with_parameters(z[:n]), float(z[n])) for b in bases]
+            nominal = orbits[0]
+            if nominal is not None and all(o is not None for o in orbits):
+                gap = max(hold_gap(nominal, o) for o in orbits[1:] if o is not None)
+                m["hold_gap"] = gap / float(np.max(nominal[1]))
         if m["alpha_min"] > 0 and self.cons.pattern:
             m["pattern"] = float(
                 _thesis_pattern(find_equilibria(self.base.with_parameters(z[:n]), 0.0))
@@ -389,7 +429,11 @@ class _Problem:
             z0,
             method="COBYLA",
             constraints=self.cobyla_constraints,
-            options={"maxiter": max_evaluations, "rhobeg": 0.05, "tol": 1e-7},
+            options={
+                "maxiter": max_evaluations,
+                "rhobeg": 0.05,
+                "tol": COBYLA_TOL_HOLD if self.objective == "hold" else COBYLA_TOL,
+            },
         )
         return np.asarray(res.x, dtype=float), int(res.status), str(res.message)
 
@@ -481,6 +525,11 @@ def design_vhc(
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
+    if objective == "hold" and robust is None:
+        raise ValueError(
+            "`objective` 'hold' compares the plants of a mismatch set: pass `robust` "
+            "(design-vhc --robust)"
+        )
     max_evaluations = integer(
         "max_evaluations",
         max_evaluations,

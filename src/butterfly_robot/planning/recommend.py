@@ -6,14 +6,19 @@ mismatch set (nominal, the 16 corners of +-``mismatch`` in ball mass, ball radiu
 ball inertia and frame inertia, and ``samples`` random plants) within the config's
 ``[hardware]`` table: friction need <= ``friction_coefficient - friction_margin``,
 ``|u| <= torque_fraction * torque_limit``, ``varphi_dot >= 1 rad/s`` on the orbit,
-least friction need on the worst plant (:func:`~butterfly_robot.planning.design.design_vhc`).
+and of those the one whose planned orbit is nearest the orbits of the same ball 5 %
+larger and smaller (objective ``hold``, :func:`~butterfly_robot.planning.design.design_vhc`;
+docs/stabilization.md, "The ball radius").
 Its controller keeps the torque within the same friction allowance on its model
 (``[control] friction_limit``, :mod:`butterfly_robot.control.friction`), and its
 observer trusts the model as the design does, within a few per cent
 (``[loop] observer_sigma_acc`` =
-:data:`~butterfly_robot.simulation.closed_loop.SIGMA_ACC_CALIBRATED`), unless the
-config sets its own. ``reproduce`` runs it and then stabilizes, simulates and
-Monte-Carlos the result.
+:data:`~butterfly_robot.simulation.closed_loop.SIGMA_ACC_RADIUS`) and estimates the
+ball radius (``[loop] observer_radius_std`` =
+:data:`~butterfly_robot.simulation.closed_loop.RADIUS_STD`), unless the config sets its
+own; with the package's default weights it weights I more (:data:`RECOMMENDED_Q`), and
+its feedback on a ball too fast is bounded (:data:`RECOMMENDED_I_SATURATION`).
+``reproduce`` runs it and then stabilizes, simulates and Monte-Carlos the result.
 """
 
 from __future__ import annotations
@@ -23,22 +28,47 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from typing import Any
 
-from butterfly_robot.config import LaunchState, RobotConfig
+from butterfly_robot.config import ControlSettings, LaunchState, RobotConfig
 from butterfly_robot.planning.design import DesignConstraints, DesignResult, design_vhc
 from butterfly_robot.planning.robust import MismatchSet
 
-__all__ = ["RECOMMEND_DEFAULTS", "RecommendedMotion", "recommend_motion"]
+__all__ = [
+    "RECOMMENDED_I_SATURATION",
+    "RECOMMENDED_Q",
+    "RECOMMEND_DEFAULTS",
+    "RecommendedMotion",
+    "recommend_motion",
+]
 
 #: The defaults of ``design-vhc --robust`` that :func:`recommend_motion` shares.
 RECOMMEND_DEFAULTS: dict[str, Any] = {
     "family": "sine",
-    "objective": "friction",
+    "objective": "hold",
     "mismatch": 0.05,
     "samples": 4,
     "launch_error": 0.0,
     "torque_fraction": 0.5,
     "max_evaluations": 300,
 }
+
+
+#: Riccati weights of ``(y, y_dot, I)`` of the recommended motion's controller, when the
+#: config keeps the package's (``[control] q = [10, 1, 1]``, ``r = 1``). With the
+#: observer's radius state the target is an orbit the plant can follow, and a heavier
+#: weight on I holds more runs: on the default robot's recommended motion 581 of 600
+#: with q_I = 1, 592 with 5 and with 10, 585 with 30 (``python
+#: examples/radius_estimation.py --q-i Q --motions recommended_defaults.toml``;
+#: docs/stabilization.md, "The ball radius").
+RECOMMENDED_Q = (10.0, 1.0, 5.0)
+#: ``[control] i_saturation`` of the recommended motion: the feedback on a ball too fast
+#: is bounded at 8 % of the orbit's largest varphi_dot^2 (5.8 rad^2/s^2 on the default
+#: robot, where a launch 10 % fast starts at I = 15). Over 1200 of the README's realistic
+#: runs it takes the slips and roll-backs from 1 to 0 on the default robot, 2 to 0 on
+#: the second, and 18 to 0 on examples/mid_ball_hold.toml (1164 to 1178 held)
+#: (``python examples/radius_estimation.py --q-i 5 --sigma-acc 0.005 --seeds 0 1 2 3 4 5
+#: --i-saturation 0`` against ``0.08``; docs/stabilization.md, "A ball launched too
+#: fast").
+RECOMMENDED_I_SATURATION = 0.08
 
 
 @dataclass(frozen=True)
@@ -51,9 +81,12 @@ class RecommendedMotion:
         The robust design (its metrics are those of the worst plant).
     config : RobotConfig or None
         The input config with the found VHC and launch (``varphi = 0``) and, unless it
-        had them, ``control.friction_limit = friction_coefficient - friction_margin``
-        and ``loop.observer_sigma_acc = SIGMA_ACC_CALIBRATED``; ``None`` when no design
-        keeps the margins (``design.message`` names the violated ones).
+        had them, ``control.q = RECOMMENDED_Q`` (when ``q`` and ``r`` are the package's
+        defaults), ``control.friction_limit = friction_coefficient - friction_margin``,
+        ``control.i_saturation = RECOMMENDED_I_SATURATION``,
+        ``loop.observer_sigma_acc = SIGMA_ACC_RADIUS`` and
+        ``loop.observer_radius_std = RADIUS_STD``; ``None`` when no design keeps the
+        margins (``design.message`` names the violated ones).
     """
 
     design: DesignResult
@@ -127,11 +160,25 @@ def recommend_motion(
             # allowed the orbit: the launch errors are what would (all the slips of the
             # README's study happen in the first 0.3 s of the fastest launches).
             control = replace(control, friction_limit=cons.mu_max)
-        from butterfly_robot.simulation.closed_loop import SIGMA_ACC_CALIBRATED
+        default = ControlSettings()
+        if (tuple(control.q), control.r) == (tuple(default.q), default.r):
+            control = replace(control, q=RECOMMENDED_Q)
+        if control.i_saturation is None:
+            # A launch too fast is slowed within the torque the design leaves, not by a
+            # jerk that throws the ball (docs/stabilization.md, "A ball launched too
+            # fast").
+            control = replace(control, i_saturation=RECOMMENDED_I_SATURATION)
+        from butterfly_robot.simulation.closed_loop import RADIUS_STD, SIGMA_ACC_RADIUS
 
-        # The design assumes the model within +-5 % (a calibrated one): the observer may
-        # trust it that much (docs/decisions.md, the observer).
-        loop = {"observer_sigma_acc": SIGMA_ACC_CALIBRATED, **config.loop}
+        # The design assumes the model within +-5 % (a calibrated one), and the observer
+        # estimates the ball radius, the error the disturbance torque cannot absorb: it
+        # may trust the rest of the model that much (docs/decisions.md, the observer).
+        # The controller holds the estimated ball's orbit nearest the planned one.
+        loop = {
+            "observer_sigma_acc": SIGMA_ACC_RADIUS,
+            "observer_radius_std": RADIUS_STD,
+            **config.loop,
+        }
         found = replace(
             config,
             vhc=res.vhc,

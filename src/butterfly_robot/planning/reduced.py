@@ -87,8 +87,9 @@ class ReducedDynamics:
         th_v = vhc.theta(v)
         th1_v = ca.jacobian(th_v, v)
         th2_v = ca.jacobian(th1_v, v)
-        f_theta = sx_function("Theta", [v, self.p], [th_v, th1_v, th2_v])
-        theta_c, th1, th2 = f_theta(geo.g, self.p)
+        #: ``(Theta, Theta', Theta'') = f_theta(varphi, p)``: the VHC and its derivatives.
+        self.f_theta = sx_function("Theta", [v, self.p], [th_v, th1_v, th2_v])
+        theta_c, th1, th2 = self.f_theta(geo.g, self.p)
         mass = s.mass
         cor = ca.substitute(
             s.coriolis,

@@ -32,7 +32,15 @@ from butterfly_robot._checks import integer, real
 from butterfly_robot.model.parameters import INERTIA_SLACK, RobotParameters, thin_shell_inertia
 from butterfly_robot.planning.reduced import ReducedDynamics
 
-__all__ = ["GRID", "MismatchSet", "plant_margins", "worst_case"]
+__all__ = [
+    "GRID",
+    "MismatchSet",
+    "hold_gap",
+    "minimax_shift",
+    "plant_margins",
+    "plant_orbit",
+    "worst_case",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -41,6 +49,8 @@ FloatArray = NDArray[np.float64]
 GRID = 512
 #: Largest relative error of one parameter in a mismatch set.
 MISMATCH_MAX = 0.3
+#: Relative tolerance of :func:`minimax_shift`'s bisection.
+SHIFT_RTOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,32 @@ class MismatchSet:
         return asdict(self)
 
 
+def _quadrature(
+    reduced: ReducedDynamics, points: int
+) -> tuple[FloatArray, dict[str, FloatArray], tuple[FloatArray, FloatArray] | None]:
+    """``(phi, c, (psi, F))`` over one period from ``varphi = 0``: the grid of
+    ``points + 1`` contact angles, the reduced dynamics' coefficients there, and the
+    integral of motion's quadratures by the trapezoidal rule (``None`` where ``alpha``
+    is not positive throughout: the VHC is singular on this plant)."""
+    geo = reduced.dynamics.geometry
+    phi0 = float(geo.phi_from_varphi(0.0))
+    phi_end = float(geo.phi_from_varphi(reduced.period))
+    phi = np.linspace(phi0, phi_end, points + 1)
+    c = reduced.coefficients_phi(phi)
+    alpha = c["alpha"]
+    if not float(np.min(alpha)) > 0:
+        return phi, c, None
+    dphi = np.diff(phi)
+
+    def cumtrapz(y: FloatArray) -> FloatArray:
+        return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * dphi)])
+
+    dpsi = 2 * c["beta"] / alpha * c["g_prime"]
+    psi = cumtrapz(dpsi)
+    f = cumtrapz(np.exp(psi) * 2 * c["gamma"] / alpha * c["g_prime"])
+    return phi, c, (psi, f)
+
+
 def plant_margins(
     reduced: ReducedDynamics, launch_speeds: FloatArray | list[float], points: int = GRID
 ) -> list[dict[str, float]]:
@@ -137,23 +173,12 @@ def plant_margins(
     if len(unique) < len(keys):
         once = plant_margins(reduced, [v for v, _ in unique], points)
         return [dict(once[unique.index(k)]) for k in keys]
-    geo = reduced.dynamics.geometry
-    phi0 = float(geo.phi_from_varphi(0.0))
-    phi_end = float(geo.phi_from_varphi(reduced.period))
-    phi = np.linspace(phi0, phi_end, points + 1)
-    c = reduced.coefficients_phi(phi)
-    alpha = c["alpha"]
-    base = {"alpha_min": float(np.min(alpha))}
-    if not base["alpha_min"] > 0:
+    phi, c, quad = _quadrature(reduced, points)
+    base = {"alpha_min": float(np.min(c["alpha"]))}
+    if quad is None:
         return [dict(base) for _ in speeds]
+    psi, f = quad
     dphi = np.diff(phi)
-
-    def cumtrapz(y: FloatArray) -> FloatArray:
-        return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * dphi)])
-
-    dpsi = 2 * c["beta"] / alpha * c["g_prime"]
-    psi = cumtrapz(dpsi)
-    f = cumtrapz(np.exp(psi) * 2 * c["gamma"] / alpha * c["g_prime"])
     fmax = float(np.max(f))
     base["min_launch_speed"] = math.sqrt(fmax) if fmax > 0 else 0.0
     ys = [np.exp(-psi) * (v0**2 - f) for v0 in speeds]
@@ -187,6 +212,68 @@ def plant_margins(
     return out
 
 
+def minimax_shift(a: FloatArray, b: FloatArray) -> float:
+    """``kappa`` that minimizes ``max_i |a_i - kappa b_i|``, for ``b > 0``.
+
+    ``max(a - kappa b)`` falls and ``max(kappa b - a)`` rises with ``kappa``; the
+    optimum is where they meet, found by bisection to :data:`SHIFT_RTOL`.
+
+    Raises
+    ------
+    ValueError
+        If ``a`` and ``b`` differ in shape, are not finite, or ``b`` is not positive.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"`a` and `b` must be 1-D of one length, got {a.shape} and {b.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(b > 0)):
+        raise ValueError("`a` must be finite and `b` finite and positive")
+    ratio = a / b
+    lo, hi = float(ratio.min()), float(ratio.max())
+    # At lo every a - kappa b >= 0, at hi every one <= 0: the crossing is between.
+    while hi - lo > SHIFT_RTOL * max(1.0, abs(lo), abs(hi)):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if np.max(a - mid * b) > np.max(mid * b - a):
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def plant_orbit(
+    reduced: ReducedDynamics, launch_speed: float, points: int = GRID
+) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """``(varphi, Y, H)`` of one plant over one period from ``varphi = 0``: its orbit
+    ``Y = varphi_dot^2`` (rad^2/s^2) through the launch ``(0, launch_speed)`` and the
+    direction ``H = exp(-psi)`` in which its other orbits lie (``Y + k H`` is an orbit
+    for every ``k``), on its own grid of ``points + 1`` contact angles; ``None`` where
+    the VHC is singular on this plant (``alpha`` changes sign)."""
+    _, c, quad = _quadrature(reduced, points)
+    if quad is None:
+        return None
+    psi, f = quad
+    h = np.exp(-psi)
+    return np.asarray(c["varphi"], dtype=float), h * (launch_speed**2 - f), h
+
+
+def hold_gap(
+    nominal: tuple[FloatArray, FloatArray, FloatArray],
+    plant: tuple[FloatArray, FloatArray, FloatArray],
+) -> float:
+    """Largest distance (rad^2/s^2) over the period between the nominal orbit and the
+    plant's orbit nearest it (:func:`plant_orbit` of each): what a plant that holds its
+    own nearest orbit leaves of ``I`` against the planned one. The plant's orbit is
+    interpolated to the nominal's ``varphi`` (both grids span one period from 0)."""
+    v0, y0, _ = nominal
+    v, y, h = plant
+    d = np.interp(v0, v, y) - y0
+    hp = np.interp(v0, v, h)
+    return float(np.max(np.abs(d - minimax_shift(d, hp) * hp)))
+
+
 #: How each metric combines over plants and launches: the worst value.
 _WORST = {
     "alpha_min": min,
@@ -209,7 +296,9 @@ def worst_case(metrics: list[dict[str, float]]) -> dict[str, float]:
     for key, pick in _WORST.items():
         vals = [m[key] for m in metrics if key in m]
         if key in ("alpha_min", "min_launch_speed"):
-            out[key] = float(pick(vals))
+            # A plant whose VHC is singular has no launch speed at all.
+            if vals:
+                out[key] = float(pick(vals))
         elif len(vals) == len(metrics):
             out[key] = float(pick(vals))
     if "friction" in out and "period" in metrics[0]:

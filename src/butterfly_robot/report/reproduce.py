@@ -21,6 +21,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from butterfly_robot._background import Background
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.config import RobotConfig, save_config
@@ -33,6 +34,22 @@ __all__ = ["ReproduceResult", "reproduce", "summary_of"]
 
 #: Seconds of the recommended motion's realistic run in the report's animation.
 ANIMATION_S = 20.0
+
+
+def draw_figures(study: Study) -> dict[str, tuple[bytes, bytes]]:
+    """Every figure of :data:`~butterfly_robot.report.figures.FIGURES` as ``(svg, png)``
+    bytes, by name (they show the configured motion only)."""
+    out = {}
+    for name, fn in FIGURES.items():
+        check_interrupt()
+        fig = fn(study)
+        svg = io.BytesIO()
+        fig.savefig(svg, format="svg")
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=110)
+        plt.close(fig)
+        out[name] = (svg.getvalue(), png.getvalue())
+    return out
 
 
 @dataclass(frozen=True)
@@ -384,9 +401,30 @@ def reproduce(
         if progress is not None:
             progress(msg)
 
-    study = run_study(
-        config, quick=quick, progress=lambda n, i, k: say(f"[{i}/{k}] {n}"), executor=executor
-    )
+    figures: list[Background[dict[str, tuple[bytes, bytes]]]] = []
+
+    def start_figures(configured: Study) -> None:
+        # The figures show the configured motion only: drawn in a forked child while
+        # the recommended motion is designed and run.
+        # With an executor (a Dask client, whose threads run here) nothing is forked.
+        job = Background(lambda: draw_figures(configured), enabled=executor is None)
+        if job.forked:
+            say("figures (drawn beside the recommended motion)")
+        figures.append(job)
+
+    try:
+        study = run_study(
+            config,
+            quick=quick,
+            progress=lambda n, i, k: say(f"[{i}/{k}] {n}"),
+            executor=executor,
+            on_configured=start_figures,
+        )
+        say("figures")
+        drawn = figures[0].result() if figures else draw_figures(study)
+    finally:
+        for job in figures:
+            job.cancel()
     summary = summary_of(study)
     anim = []
     robot = study.stabilizer.robot if study.stabilizer is not None else None
@@ -415,16 +453,10 @@ def reproduce(
         figdir = folder / "figures"
         figdir.mkdir()
         embedded = {}
-        for name, fn in FIGURES.items():
-            check_interrupt()
-            say(f"figure {name}")
-            fig = fn(study)
-            fig.savefig(figdir / f"{name}.svg")
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=110)
-            plt.close(fig)
-            (figdir / f"{name}.png").write_bytes(buf.getvalue())
-            embedded[name] = base64.b64encode(buf.getvalue()).decode("ascii")
+        for name, (svg, png) in drawn.items():
+            (figdir / f"{name}.svg").write_bytes(svg)
+            (figdir / f"{name}.png").write_bytes(png)
+            embedded[name] = base64.b64encode(png).decode("ascii")
         runs = folder / "runs"
         for name, run in (
             ("open_loop", study.open_loop),

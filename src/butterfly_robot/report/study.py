@@ -17,13 +17,14 @@ import math
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
+from butterfly_robot._background import Background
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot.config import RobotConfig
 from butterfly_robot.control import Stabilizer, stabilizer_from_config
@@ -81,8 +82,7 @@ STEPS = (
     "realistic",
     "robustness",
     "recommended_design",
-    "recommended_realistic",
-    "recommended_robustness",
+    "recommended_runs",
 )
 #: The recommended motion's realistic run and Monte-Carlo (full mode, quick mode).
 RECOMMENDED_RUN_S = (600.0, 5.0)
@@ -95,6 +95,9 @@ RECOMMENDED_SPEED_ERROR = 0.1
 #: family (the design is then reported not converged).
 QUICK_DESIGN_EVALUATIONS = 10
 QUICK_DESIGN_START = 0.3
+
+#: Duration (s) of the few ticks that build a realistic loop's library before a fork.
+WARM_UP_S = 0.05
 
 #: Ball radii (m) of the "small" and "large" ball of the geometry study (thesis Fig. 3.9-3.17).
 SMALL_BALL_R = 2e-3
@@ -215,19 +218,56 @@ def _energy_comparison(robot: Robot, duration: float) -> tuple[FloatArray, Float
     return t_eval, out[0], out[1]
 
 
+def _long_run_beside(
+    stab: Stabilizer,
+    x0: FloatArray,
+    opts: Any,
+    many: Callable[[], RobustnessResult],
+    between: Callable[[], None] | None = None,
+    *,
+    fork: bool = True,
+) -> tuple[SimulationResult, RobustnessResult]:
+    """The realistic run ``opts`` of ``stab`` from ``x0`` in a forked child
+    (:class:`~butterfly_robot._background.Background`) while ``many()``, a Monte-Carlo
+    on the pool's workers, runs here; ``between()`` is called between the two starts
+    (the study's step). The results are those of one after the other (``fork=False``:
+    the Monte-Carlo, then the run, both here)."""
+    if fork:
+        # The loop's library is built here first (a run of a few ticks), so that the
+        # child and the pool's workers, all forked from this process, find it.
+        simulate_closed_loop(stab.robot, stab.controller, x0, replace(opts, duration=WARM_UP_S))
+    with Background(
+        lambda: simulate_closed_loop(stab.robot, stab.controller, x0, opts), enabled=fork
+    ) as run:
+        if between is not None:
+            between()
+        study = many()
+        return run.result(), study
+
+
 def run_study(
     config: RobotConfig,
     *,
     quick: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
     executor: Executor | None = None,
+    on_configured: Callable[[Study], None] | None = None,
 ) -> Study:
     """Run every step of the study for ``config``; ``quick`` shortens the runs.
 
     ``executor`` runs the Monte-Carlos and the design's COBYLA starts (default: a local
     process pool; see
     :func:`butterfly_robot.cluster.study_executor`); the result does not depend on it.
+    ``on_configured(study)`` is called once the configured motion's part is done, with
+    the study so far (the recommended motion's fields ``None``): ``reproduce`` draws
+    its figures from it while the recommended motion is designed and run. The long
+    realistic runs go beside their Monte-Carlos, and the recommended motion's design
+    beside the configured motion's steps, in forked child processes where the system
+    has ``fork`` and the runs go to the local pool (the same results; with an
+    ``executor``, a Dask client's threads run in this process, so nothing is forked).
+    The step ``recommended_design`` then times the wait for the design.
     """
+    fork = executor is None
     timings: dict[str, float] = {}
     current: list[tuple[str, float]] = []
 
@@ -242,6 +282,37 @@ def run_study(
             if progress is not None:
                 progress(name, STEPS.index(name) + 1, len(STEPS))
 
+    def design() -> RecommendedMotion:
+        if quick:
+            return recommend_motion(
+                config,
+                samples=0,
+                max_evaluations=QUICK_DESIGN_EVALUATIONS,
+                starts=[np.array([QUICK_DESIGN_START])],
+            )
+        # Forked beside the configured steps, the design runs serially: its pool's
+        # workers would rebuild the design problem and its plants, which on the default
+        # robot takes 13.3 s of CPU against 6.6 s serially, for 7.5 s of wall time
+        # against 6.6 even on an idle machine (the same design).
+        return recommend_motion(config, parallel=not fork, executor=executor)
+
+    # The recommended motion's design needs nothing of the configured motion's steps,
+    # which leave a core idle: it starts now, beside them, in a forked child
+    # (collected at the step "recommended_design").
+    with Background(design, enabled=fork) as designing:
+        return _run_study(config, quick, step, timings, executor, on_configured, designing)
+
+
+def _run_study(
+    config: RobotConfig,
+    quick: bool,
+    step: Callable[[str | None], None],
+    timings: dict[str, float],
+    executor: Executor | None,
+    on_configured: Callable[[Study], None] | None,
+    designing: Background[RecommendedMotion],
+) -> Study:
+    fork = executor is None
     params = config.params
     step("geometry")
     robot = Robot(params)
@@ -302,70 +373,23 @@ def run_study(
             reduced=reduced,
         )
     step("realistic")
+    opts = loop_options(
+        config.loop, realistic=True, duration=3.0 if quick else 60.0, mu=0.6, sample_dt=0.005
+    )
     if stab is not None:
-        opts = loop_options(
-            config.loop, realistic=True, duration=3.0 if quick else 60.0, mu=0.6, sample_dt=0.005
-        )
         # The gains of the loop that runs: the torque held at the control rate.
         held = stabilizer_from_config(config, control_rate=opts.control_rate)
-        realistic = simulate_closed_loop(robot, held.controller, x0, opts)
-    step("robustness")
-    if stab is not None:
         spec = RobustnessSpec(runs=4 if quick else 40, seed=0, duration=2.0 if quick else 20.0)
-        robust = run_robustness(config, spec, executor=executor)
-    mode = 1 if quick else 0
-    step("recommended_design")
-    if quick:
-        rec = recommend_motion(
-            config,
-            samples=0,
-            max_evaluations=QUICK_DESIGN_EVALUATIONS,
-            starts=[np.array([QUICK_DESIGN_START])],
+        realistic, robust = _long_run_beside(
+            held,
+            x0,
+            opts,
+            lambda: run_robustness(config, spec, executor=executor),
+            lambda: step("robustness"),
+            fork=fork,
         )
     else:
-        rec = recommend_motion(config, parallel=True, executor=executor)
-    rec_stab = rec_realistic = rec_orbit = None
-    rec_robust = None
-    if rec.config is not None:
-        rec_orbit = plan(rec.config).orbit
-    step("recommended_realistic")
-    if rec.config is not None:
-        rc = rec.config
-        rec_opts = loop_options(
-            rc.loop,
-            realistic=True,
-            duration=RECOMMENDED_RUN_S[mode],
-            mu=rc.hardware.friction_coefficient,
-            sample_dt=0.02,
-        )
-        rec_stab = stabilizer_from_config(rc, control_rate=rec_opts.control_rate)
-        x0r = on_constraint(rec_stab.reduced, rc.launch.varphi, rc.launch.varphi_dot)
-        rec_realistic = simulate_closed_loop(rec_stab.robot, rec_stab.controller, x0r, rec_opts)
-        rec_realistic = with_verdict(
-            rec_realistic,
-            judge(
-                rec_realistic,
-                rec_stab.reduced,
-                (rc.launch.varphi, rc.launch.varphi_dot),
-                rc.hold,
-                torque_limit=rec_opts.torque_limit,
-            ),
-        )
-    step("recommended_robustness")
-    if rec.config is not None:
-        rec_robust = run_robustness(
-            rec.config,
-            RobustnessSpec(
-                runs=RECOMMENDED_RUNS[mode],
-                seed=0,
-                duration=RECOMMENDED_RUN_DURATION_S[mode],
-                theta_error=RECOMMENDED_THETA_ERROR,
-                speed_error=RECOMMENDED_SPEED_ERROR,
-                mu=rec.config.hardware.friction_coefficient,
-            ),
-            executor=executor,
-        )
-    step(None)
+        step("robustness")
     # Every run carries its verdict (held, rolled_back, ...) into the summary and files.
     launch = (config.launch.varphi, config.launch.varphi_dot)
 
@@ -374,10 +398,7 @@ def run_study(
             return None
         return with_verdict(run, judge(run, reduced, launch, config.hold, torque_limit=limit))
 
-    open_loop = judged(open_loop)
-    stabilized = judged(stabilized)
-    realistic = judged(realistic, opts.torque_limit if realistic is not None else None)
-    return Study(
+    configured = Study(
         config=config,
         quick=quick,
         geometry_summary=robot.geometry.summary().to_dict(),
@@ -395,11 +416,61 @@ def run_study(
         alpha_curve=alpha_curve,
         orbit=orbit,
         portrait=portrait,
-        open_loop=open_loop,
+        open_loop=judged(open_loop),
         stabilizer=stab,
-        stabilized=stabilized,
-        realistic=realistic,
+        stabilized=judged(stabilized),
+        realistic=judged(realistic, opts.torque_limit),
         robustness=robust,
+    )
+    if on_configured is not None:
+        on_configured(configured)
+    mode = 1 if quick else 0
+    step("recommended_design")
+    rec = designing.result()
+    rec_stab = rec_realistic = rec_orbit = None
+    rec_robust = None
+    if rec.config is not None:
+        rec_orbit = plan(rec.config).orbit
+    step("recommended_runs")
+    if rec.config is not None:
+        rc = rec.config
+        rec_opts = loop_options(
+            rc.loop,
+            realistic=True,
+            duration=RECOMMENDED_RUN_S[mode],
+            mu=rc.hardware.friction_coefficient,
+            sample_dt=0.02,
+        )
+        rec_stab = stabilizer_from_config(rc, control_rate=rec_opts.control_rate)
+        x0r = on_constraint(rec_stab.reduced, rc.launch.varphi, rc.launch.varphi_dot)
+        rec_spec = RobustnessSpec(
+            runs=RECOMMENDED_RUNS[mode],
+            seed=0,
+            duration=RECOMMENDED_RUN_DURATION_S[mode],
+            theta_error=RECOMMENDED_THETA_ERROR,
+            speed_error=RECOMMENDED_SPEED_ERROR,
+            mu=rc.hardware.friction_coefficient,
+        )
+        rec_realistic, rec_robust = _long_run_beside(
+            rec_stab,
+            x0r,
+            rec_opts,
+            lambda: run_robustness(rc, rec_spec, executor=executor),
+            fork=fork,
+        )
+        rec_realistic = with_verdict(
+            rec_realistic,
+            judge(
+                rec_realistic,
+                rec_stab.reduced,
+                (rc.launch.varphi, rc.launch.varphi_dot),
+                rc.hold,
+                torque_limit=rec_opts.torque_limit,
+            ),
+        )
+    step(None)
+    return replace(
+        configured,
         timings=timings,
         recommended=rec,
         recommended_orbit=rec_orbit,

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from butterfly_robot._memo import Memo
+from butterfly_robot.compiled import point_map
 from butterfly_robot.control.observer import rk4_expression
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import parametric_dynamics
@@ -103,7 +104,11 @@ class PlantFunctions:
         """Raise :class:`~butterfly_robot.errors.FrameGeometryError` if the ball of
         rolling radius ``p[3]`` cannot roll on the frame (as ``Geometry.validate``)."""
         phi = _grid()
-        _, gp, kappa = (np.asarray(a).ravel() for a in self.geometry(phi.reshape(1, -1), p))
+        mapped = point_map(self.geometry)
+        if mapped is not None:
+            _, gp, kappa = mapped(phi, p)
+        else:
+            _, gp, kappa = (np.asarray(a).ravel() for a in self.geometry(phi.reshape(1, -1), p))
         check_ball_centre_curve(phi, kappa, gp, float(p[3]))
 
     def internal_state(self, x0: ArrayLike, p: FloatArray, nominal: Geometry) -> FloatArray:

@@ -24,7 +24,7 @@ loop commands ``u - d_hat``: the standing error that axle friction and a wrong f
 inertia or ball mass leave under proportional feedback goes. It needs the observer
 (a camera); with the true state fed back there is nothing to estimate ``d`` from.
 
-The plant is integrated with RK4 (2 substeps per control period) under zero-order
+The plant is integrated with RK4 (one step per control period) under zero-order
 hold. Camera frames are time-stamped on the controller's clock: a capture happens at
 the first control tick at or after ``n / camera_rate``, so frames come every 8 or 9 ms
 and on average at 120 Hz. Contact and slip are checked at every control tick (1 ms
@@ -61,11 +61,11 @@ __all__ = ["LOOP_KEYS", "LoopOptions", "Mismatch", "loop_options", "simulate_clo
 
 FloatArray = NDArray[np.float64]
 
-#: RK4 substeps of the plant per control period. Two substeps of 0.5 ms err by at most
-#: 4e-10 rad/s per 1 ms period on the default robot's realistic run, 8e-6 rad/s if
+#: RK4 substeps of the plant per control period. One step of 1 ms errs by at most
+#: 6.1e-9 rad/s per period on the default robot's realistic run, 1.2e-4 rad/s if
 #: 20 000 periods added up (``examples/plant_substeps.py``), far below what the camera
-#: noise leaves (tolerance 0.1 rad/s); four cost twice as much.
-PLANT_SUBSTEPS = 2
+#: noise leaves (tolerance 0.1 rad/s); two cost twice as much.
+PLANT_SUBSTEPS = 1
 #: Smoothing velocity of the Coulomb friction model (rad/s).
 FRICTION_SMOOTHING = 1e-2
 #: Control ticks between two looks for a pending Ctrl-C.
@@ -85,10 +85,24 @@ SIGMA_ACC = 0.05
 #: runs of examples/recommended_defaults.toml at 0.05, 0.02, 0.01 and 0.005
 #: (``python examples/sigma_sweep.py``). The motion ``reproduce`` recommends uses it.
 SIGMA_ACC_CALIBRATED = 0.01
+#: The same with the observer's radius state (``[loop] observer_radius_std``), which
+#: takes the model's largest error out of what sigma_acc must cover. Over 1200 of the
+#: README's realistic runs of the recommended motions it holds 1196 against 1193 at 0.01
+#: on the default robot, 1199 against 1195 on the second, 1193 against 1184 with the
+#: flatter frame (``python examples/radius_estimation.py --q-i 5 --i-saturation 0.08
+#: --seeds 0 1 2 3 4 5 --sigma-acc S``); with the mismatch doubled to +-10 % it is no
+#: worse, 544 of 600 against 540 (the same with ``--seeds 0 1 2 --mismatch 0.1``;
+#: docs/decisions.md, the observer).
+SIGMA_ACC_RADIUS = 0.005
 #: Realistic default of the offset-free observer's disturbance intensity (N m / sqrt(s)).
 DISTURBANCE_SIGMA = 0.05
 #: Smallest camera noise std the observer assumes (m).
 CAMERA_NOISE_MIN = 1e-6
+#: Prior std of the relative ball-radius error the observer estimates in the motion
+#: ``reproduce`` recommends: a ball measured to about 5 %, the robust design's mismatch.
+RADIUS_STD = 0.05
+#: Largest ``radius_std``: the model's ball geometry at -50 % is another ball.
+RADIUS_STD_MAX = 0.5
 #: Largest |mismatch| of one plant parameter (a fraction).
 MISMATCH_MAX = 0.5
 
@@ -183,6 +197,11 @@ class LoopOptions:
         Offset-free control: random-walk intensity (N m / sqrt(s)) of the disturbance
         torque the observer estimates and the loop subtracts; ``None`` or 0: off.
         Needs ``camera_rate``.
+    radius_std : float or None
+        The observer also estimates the ball radius, with this prior std of its relative
+        error (0.05: 5 %), and uses the camera's radial distance as well as its angle
+        (:mod:`butterfly_robot.control.observer`); ``None`` or 0: off. Needs
+        ``camera_rate``.
     sample_dt : float
         Spacing of stored samples (s).
     seed : int
@@ -215,6 +234,7 @@ class LoopOptions:
     mu: float | None = None
     sigma_acc: float = SIGMA_ACC
     disturbance_sigma: float | None = None
+    radius_std: float | None = None
     sample_dt: float = 0.01
     seed: int = 0
     progress: Callable[[float, float], None] | None = None
@@ -283,6 +303,14 @@ class LoopOptions:
                 f"which needs a camera: set {name('camera_rate')} or set "
                 f"`disturbance_sigma` to 0"
             )
+        if self.radius_std is not None:
+            rs = num("radius_std", lo=0.0, hi=RADIUS_STD_MAX)
+            object.__setattr__(self, "radius_std", rs if rs > 0 else None)
+        if self.radius_std is not None and self.camera_rate is None:
+            raise ValueError(
+                f"{name('radius_std')} (the ball radius estimated) needs the observer, "
+                f"which needs a camera: set {name('camera_rate')} or set `radius_std` to 0"
+            )
         if self.mu is not None:
             mu = real("mu", self.mu, lo=0.0, error=ValueError, label="`mu` (--mu)")
             object.__setattr__(self, "mu", mu)
@@ -299,12 +327,13 @@ class LoopOptions:
     def observer_settings(self) -> EKFSettings:
         """What the observer assumes: ``sigma_acc``, the camera noise (at least
         :data:`CAMERA_NOISE_MIN`: a perfect camera would make the update singular), the
-        encoder (2^24 counts without one) and ``disturbance_sigma``."""
+        encoder (2^24 counts without one), ``disturbance_sigma`` and ``radius_std``."""
         return EKFSettings(
             self.sigma_acc,
             max(self.camera_noise, CAMERA_NOISE_MIN),
             self.encoder_counts or 2**24,
             self.disturbance_sigma,
+            self.radius_std,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -326,6 +355,7 @@ _SPELLINGS = {
     "viscous": ("viscous_friction_Nms", "--viscous"),
     "sigma_acc": ("observer_sigma_acc", "--sigma-acc"),
     "disturbance_sigma": ("observer_disturbance_sigma", "--disturbance-sigma"),
+    "radius_std": ("observer_radius_std", "--radius-std"),
     "seed": ("seed", "--seed"),
 }
 
@@ -342,11 +372,12 @@ LOOP_KEYS = {
     "viscous_friction_Nms": "viscous",
     "observer_sigma_acc": "sigma_acc",
     "observer_disturbance_sigma": "disturbance_sigma",
+    "observer_radius_std": "radius_std",
     "seed": "seed",
 }
 #: ``[loop]`` keys that tune the observer or seed the noise without switching a part of
 #: the loop on (a table of only these leaves the ideal loop ideal).
-TUNING_KEYS = ("observer_sigma_acc", "observer_disturbance_sigma", "seed")
+TUNING_KEYS = ("observer_sigma_acc", "observer_disturbance_sigma", "observer_radius_std", "seed")
 _MISMATCH_KEYS = {
     "mismatch_ball_mass": "ball_mass",
     "mismatch_frame_inertia": "frame_inertia",
@@ -658,6 +689,8 @@ def _run_python(
             np.diag(P0_DIAG),
             compiled=compiled,
         )
+        if ekf.radius:
+            torque = _radius_torque(controller, ekf, compiled)
     next_frame = 0.0
     # (arrival tick, capture tick, ball world position, theta_enc at capture)
     pending: list[tuple[int, int, FloatArray, float]] = []
@@ -764,6 +797,19 @@ def _run_python(
     )
 
 
+def _radius_torque(
+    controller: TransverseController, ekf: LatencyEKF, compiled: bool
+) -> Callable[[float, FloatArray], float]:
+    """The torque law that holds the orbit of the ball the observer estimates (its
+    radius error ``ekf.radius_error``, read at each call)."""
+    f = controller.radius_torque_function()
+    p = controller.reduced.parameter_values
+    if compiled:
+        fn = compile_function(f)
+        return lambda t, xi: float(fn.first(xi, p, ekf.radius_error)[0])
+    return lambda t, xi: float(f(xi, p, ekf.radius_error)[0])
+
+
 def _native_exported(exported: Any) -> bool:
     """The compiled loop takes no controller or an exported folder as such; any other
     object (a wrapper that records the calls, say) is called tick by tick."""
@@ -818,6 +864,7 @@ def _run_native(
             settings.camera_noise,
             settings.encoder_counts,
             settings.disturbance_sigma,
+            settings.radius_std,
         )
 
         def build() -> dict[str, bytes]:

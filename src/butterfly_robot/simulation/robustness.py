@@ -35,7 +35,6 @@ import math
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -175,11 +174,11 @@ class RobustnessResult:
         }
 
 
-@lru_cache(maxsize=4)
 def _stabilizer(config_json: str, control_rate: float | None) -> Any:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.control import stabilizer_from_config
 
+    # Memoized per process: a worker forked after its parent designed it finds it there.
     cfg = RobotConfig.from_dict(json.loads(config_json))
     return stabilizer_from_config(cfg, control_rate=control_rate)
 

@@ -35,16 +35,19 @@ static const double launch_xi[4] = BFR_LAUNCH_XI;
 long bfr_context_size(void) { return (long)sizeof(bfr_context); }
 
 /* The generated functions, called with the context's work space. Matrices are
- * column-major, as generated. */
-static int predict(bfr_context *ctx, double *x, double *p, double u)
+ * column-major, as generated. predict_encoder: predict over one period with the torque
+ * u held, then apply the encoder reading theta_meas (rad), in one generated function. */
+static int predict_encoder(bfr_context *ctx, double *x, double *p, double u, double theta_meas)
 {
-    double xn[NX], pn[NX * NX];
+    double xn[NX], pn[NX * NX], r = BFR_ENCODER_VARIANCE;
     ctx->arg[0] = x;
     ctx->arg[1] = p;
     ctx->arg[2] = &u;
+    ctx->arg[3] = &theta_meas;
+    ctx->arg[4] = &r;
     ctx->res[0] = xn;
     ctx->res[1] = pn;
-    if (bfr_ekf_predict(ctx->arg, ctx->res, ctx->iw, ctx->w, 0) != 0) return -1;
+    if (bfr_ekf_step(ctx->arg, ctx->res, ctx->iw, ctx->w, 0) != 0) return -1;
     memcpy(x, xn, sizeof xn);
     memcpy(p, pn, sizeof pn);
     return 0;
@@ -77,21 +80,31 @@ static int call_camera(bfr_context *ctx, double phi, double *g, double *gp, doub
     return bfr_camera(ctx->arg, ctx->res, ctx->iw, ctx->w, 0);
 }
 
+#if BFR_ESTIMATE_RADIUS
+/* The camera's model on the ball of radius R_b (1 + eps): out = (g, dg/dphi, dg/deps,
+ * |rho|, d|rho|/dphi, d|rho|/deps). */
+static int call_camera_radius(bfr_context *ctx, double phi, double eps, double out[6])
+{
+    int i;
+    ctx->arg[0] = &phi;
+    ctx->arg[1] = &eps;
+    for (i = 0; i < 6; ++i) ctx->res[i] = &out[i];
+    return bfr_camera_radius(ctx->arg, ctx->res, ctx->iw, ctx->w, 0);
+}
+#endif
+
 static int call_control(bfr_context *ctx, const double *xi, double *u, double *xperp)
 {
     ctx->arg[0] = xi;
     ctx->arg[1] = control_params;
+#if BFR_ESTIMATE_RADIUS
+    ctx->arg[2] = &ctx->x[NX - 1]; /* the law of the estimated ball (radius error eps) */
+#endif
     ctx->res[0] = u;
     ctx->res[1] = xperp;
     return bfr_control(ctx->arg, ctx->res, ctx->iw, ctx->w, 0);
 }
 
-static int encoder_update(bfr_context *ctx, double *x, double *p, double theta_meas)
-{
-    double h[NX] = {0};
-    h[0] = 1.0;
-    return update_scalar(ctx, x, p, h, theta_meas - x[0], BFR_ENCODER_VARIANCE);
-}
 static bfr_history_entry *entry(bfr_context *ctx, int i)
 {
     return &ctx->history[(ctx->history_head + i) % BFR_HISTORY];
@@ -120,21 +133,44 @@ static int camera_update(bfr_context *ctx, int steps_ago, double wx, double wy)
     double x[NX], p[NX * NX], h[NX] = {0};
     double c = cos(e->theta_meas), s = sin(e->theta_meas);
     double bx = c * wx + s * wy, by = -s * wx + c * wy;
-    double g, gp, rho, innov, r, ratio;
     memcpy(x, e->x, sizeof x);
     memcpy(p, e->p, sizeof p);
-    if (call_camera(ctx, x[1], &g, &gp, &rho) != 0) return -1;
-    innov = remainder(atan2(bx, by) - g, TWO_PI);
-    ratio = BFR_CAMERA_NOISE_M / rho;
-    r = ratio * ratio;
-    h[1] = gp;
-    if (update_scalar(ctx, x, p, h, innov, r) != 0) return -1;
+#if BFR_ESTIMATE_RADIUS
+    {
+        /* The angle, then the distance from the axis linearized again at the corrected
+         * estimate (sqrt of the sum, as the package: hypot rounds differently). */
+        double cam[6], ratio;
+        if (call_camera_radius(ctx, x[1], x[NX - 1], cam) != 0) return -1;
+        ratio = BFR_CAMERA_NOISE_M / cam[3];
+        h[1] = cam[1];
+        h[NX - 1] = cam[2];
+        if (update_scalar(ctx, x, p, h, remainder(atan2(bx, by) - cam[0], TWO_PI),
+                          ratio * ratio) != 0)
+            return -1;
+        if (call_camera_radius(ctx, x[1], x[NX - 1], cam) != 0) return -1;
+        h[1] = cam[4];
+        h[NX - 1] = cam[5];
+        if (update_scalar(ctx, x, p, h, sqrt(bx * bx + by * by) - cam[3],
+                          BFR_CAMERA_NOISE_M * BFR_CAMERA_NOISE_M) != 0)
+            return -1;
+    }
+#else
+    {
+        double g, gp, rho, innov, r, ratio;
+        if (call_camera(ctx, x[1], &g, &gp, &rho) != 0) return -1;
+        innov = remainder(atan2(bx, by) - g, TWO_PI);
+        ratio = BFR_CAMERA_NOISE_M / rho;
+        r = ratio * ratio;
+        h[1] = gp;
+        if (update_scalar(ctx, x, p, h, innov, r) != 0) return -1;
+    }
+#endif
     memcpy(e->x, x, sizeof x);
     memcpy(e->p, p, sizeof p);
     for (j = idx + 1; j < ctx->history_len; ++j) {
         bfr_history_entry *ej = entry(ctx, j);
-        if (predict(ctx, x, p, entry(ctx, j - 1)->u_after) != 0) return -1;
-        if (encoder_update(ctx, x, p, ej->theta_meas) != 0) return -1;
+        if (predict_encoder(ctx, x, p, entry(ctx, j - 1)->u_after, ej->theta_meas) != 0)
+            return -1;
         memcpy(ej->x, x, sizeof x);
         memcpy(ej->p, p, sizeof p);
     }
@@ -213,7 +249,7 @@ int bfr_step(bfr_context *ctx, double t_s, double encoder_counts,
              const bfr_camera_sample *camera, bfr_output *out)
 {
     int warn = 0, i;
-    double u = 0.0, xperp[3] = {NAN, NAN, NAN}, g = NAN, gp, rho, xi[4];
+    double u = 0.0, xperp[3] = {NAN, NAN, NAN}, g = NAN, gp = NAN, rho = NAN, xi[4];
     if (out == NULL) return BFR_FAULT_INPUT;
     if (ctx == NULL) {
         memset(out, 0, sizeof *out);
@@ -234,8 +270,7 @@ int bfr_step(bfr_context *ctx, double t_s, double encoder_counts,
             if (dt < 0.5 * BFR_CONTROL_PERIOD_S || dt > 1.5 * BFR_CONTROL_PERIOD_S)
                 warn |= BFR_WARN_TIMING;
             if (ctx->history_len > 0) entry(ctx, ctx->history_len - 1)->u_after = ctx->u_prev;
-            if (predict(ctx, ctx->x, ctx->p, ctx->u_prev) != 0 ||
-                encoder_update(ctx, ctx->x, ctx->p, theta_meas) != 0)
+            if (predict_encoder(ctx, ctx->x, ctx->p, ctx->u_prev, theta_meas) != 0)
                 ctx->faults |= BFR_FAULT_DIVERGED;
             push(ctx, theta_meas);
         }
@@ -261,15 +296,26 @@ int bfr_step(bfr_context *ctx, double t_s, double encoder_counts,
     if (!finite_state(ctx)) {
         ctx->faults |= BFR_FAULT_DIVERGED;
     } else {
-        if (call_camera(ctx, xi[1], &g, &gp, &rho) != 0 ||
-            call_control(ctx, xi, &u, xperp) != 0 || !isfinite(u))
+#if BFR_ESTIMATE_RADIUS
+        /* varphi on the estimated ball's geometry; the law takes its state as it is. */
+        double cam[6];
+        int cam_status = call_camera_radius(ctx, ctx->x[1], ctx->x[NX - 1], cam);
+        g = cam[0];
+        (void)gp;
+        (void)rho;
+#else
+        int cam_status = call_camera(ctx, xi[1], &g, &gp, &rho);
+#endif
+        if (cam_status != 0 || call_control(ctx, xi, &u, xperp) != 0 || !isfinite(u))
             ctx->faults |= BFR_FAULT_DIVERGED;
         else if (!(fabs(xperp[0]) <= BFR_Y_LIMIT_RAD))
             ctx->faults |= BFR_FAULT_DIVERGED;
         if (xi[3] * BFR_DIRECTION <= 0) ctx->faults |= BFR_FAULT_ROLLED_BACK;
     }
     /* Offset-free: the plant receives u + d, so command u - d_hat. */
-    if (BFR_NX == 5) u = u - ctx->x[BFR_NX - 1];
+#if BFR_OFFSET_FREE
+    u = u - ctx->x[4];
+#endif
     if (ctx->faults & SAFE_STATE_FAULTS) u = BFR_SAFE_TORQUE_NM;
     if (!isfinite(u)) u = 0.0;
     if (u > BFR_TORQUE_LIMIT_NM) {
@@ -285,7 +331,8 @@ int bfr_step(bfr_context *ctx, double t_s, double encoder_counts,
     out->state[1] = g;
     out->state[2] = xi[2];
     out->state[3] = xi[3];
-    out->disturbance_Nm = BFR_NX == 5 ? ctx->x[BFR_NX - 1] : 0.0;
+    out->disturbance_Nm = BFR_OFFSET_FREE ? ctx->x[4] : 0.0;
+    out->radius_error = BFR_ESTIMATE_RADIUS ? ctx->x[NX - 1] : 0.0;
     for (i = 0; i < 3; ++i) out->transverse[i] = xperp[i];
     {
         double d = g - BFR_PHASE_ORIGIN_RAD;

@@ -76,6 +76,7 @@ typedef struct {
     double torque_Nm;     /* to send to the drive; finite, |torque| <= BFR_TORQUE_LIMIT_NM */
     double state[4];      /* estimate: theta (rad), varphi (rad), theta_dot, varphi_dot (rad/s) */
     double disturbance_Nm; /* estimated disturbance torque d (0 without offset-free part) */
+    double radius_error;  /* estimated relative ball-radius error eps (0 without it) */
     double transverse[3]; /* y (rad), y_dot (rad/s), I (rad^2/s^2) at the estimate */
     double phase_rad;     /* varphi - BFR_PHASE_ORIGIN_RAD modulo BFR_PERIOD_RAD, in [0, period) */
     int status;           /* BFR_OK or an OR of the BFR_FAULT_* and BFR_WARN_* bits */
@@ -91,7 +92,7 @@ typedef struct {
 
 /* All state of one controller; owned by the caller, filled by bfr_init. */
 typedef struct {
-    double x[BFR_NX];                 /* estimate (theta, phi, theta_dot, varphi_dot[, d]) */
+    double x[BFR_NX];                 /* estimate (theta, phi, theta_dot, varphi_dot[, d][, eps]) */
     double p[BFR_NX * BFR_NX];        /* its covariance, column-major */
     bfr_history_entry history[BFR_HISTORY];
     int history_len;                  /* entries in use, newest at (head + len - 1) */
