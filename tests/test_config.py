@@ -56,7 +56,10 @@ def test_thin_shell_inertia_when_not_given(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[ball]\nmass = -1.0\n", r"`ball.mass` must be a finite number > 0 \(kg\), got -1.0"),
+        (
+            "[ball]\nmass = -1.0\n",
+            r"`ball.mass` must be a finite number >= 1e-06 and <= 10 \(kg\), got -1.0",
+        ),
         ("[ball]\nmass = nan\n", r"`ball.mass` must be a finite number"),
         ('[ball]\nmass = "heavy"\n', r"`ball.mass` must be a finite number .* of type str"),
         ("[ball]\nmass = true\n", r"`ball.mass` must be a finite number .* of type bool"),
@@ -68,10 +71,13 @@ def test_thin_shell_inertia_when_not_given(tmp_path):
         ("mass = 1\n", r"`mass` is not in a table: .* write it under \[ball\]"),
         ("ball = 1\n", r"`ball` must be a table \(\[ball\]\), got 1"),
         ("[frame]\nb = 0.2\n", r"`frame.b` = 0.2 must be smaller than `frame.a` = 0.1095"),
-        ("[frame]\nb = false\n", r"`frame.b` must be a finite number >= 0 \(m\), got False"),
+        (
+            "[frame]\nb = false\n",
+            r"`frame.b` must be a finite number >= 0 and <= 10 \(m\), got False",
+        ),
         ('[frame]\nshape = "square"\n', r"`frame.shape` = 'square' is not known"),
         ('[frame]\nshape = "circle"\na = 0.1\n', r"`frame.a` is not a key of shape 'circle'"),
-        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be a finite number > 0"),
+        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be a finite number >= 1e-09"),
         ("[environment]\ngravity = inf\n", r"`environment.gravity` must be a finite number"),
         ('[vhc]\nfamily = "poly"\n', r"`vhc.family` = 'poly' is not known"),
         ("[launch]\nvarphi_dot = true\n", r"`launch.varphi_dot` must be a finite number"),

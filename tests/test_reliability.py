@@ -443,7 +443,7 @@ def test_animate_draws_the_robot_the_run_was_made_on(tmp_path, capsys):
     ("argv", "message"),
     [
         (["simulate", "--rtol", "1"], r"`rtol` must be a finite number >= 1e-13 and <= 0.001"),
-        (["simulate", "--duration", "1e9"], r"samples is more than 1e\+06"),
+        (["simulate", "--duration", "1e9"], r"stores 1e\+11 samples .* more than 1e\+06"),
         (["simulate", "--mu", "-1"], r"`mu` must be a finite number >= 0"),
         (
             ["simulate", "--controller", "stabilizing", "--realistic", "--mu", "nan"],

@@ -32,7 +32,12 @@ import tomli_w
 
 from butterfly_robot._checks import integer, real
 from butterfly_robot.errors import ConfigError
-from butterfly_robot.model.parameters import BallParameters, RobotParameters, thin_shell_inertia
+from butterfly_robot.model.parameters import (
+    BallParameters,
+    RobotParameters,
+    check_ball_value,
+    thin_shell_inertia,
+)
 from butterfly_robot.model.shapes import shape_from_config
 from butterfly_robot.planning.vhc import VHC, SineVHC, vhc_from_config
 
@@ -342,8 +347,8 @@ class RobotConfig:
         from_shell = "inertia" not in b and ("mass" in b or "radius" in b)
         if from_shell:
             # Validate first so that a bad mass is reported as such, not as a bad inertia.
-            mass = real("ball.mass", mass, "kg", lo=0.0, lo_open=True)
-            radius = real("ball.radius", radius, "m", lo=0.0, lo_open=True)
+            mass = check_ball_value("mass", mass)
+            radius = check_ball_value("radius", radius)
             b["inertia"] = thin_shell_inertia(mass, radius)
             notes.append(
                 f"ball inertia computed as a thin shell: 2/3 m R_b^2 = {b['inertia']:.4g} kg m^2"

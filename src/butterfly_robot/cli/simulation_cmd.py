@@ -204,6 +204,10 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
     from butterfly_robot.planning import nominal_orbit
 
     cfg = load_config(args.config)
+    if args.control_rate is not None:
+        from butterfly_robot.control.sampled import check_control_rate
+
+        check_control_rate(args.control_rate, "`--control-rate`")
     stab = stabilizer_from_config(cfg, control_rate=args.control_rate)
     orbit = nominal_orbit(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     summary = stab.design.summary()

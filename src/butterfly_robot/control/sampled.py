@@ -49,7 +49,10 @@ from butterfly_robot.control.transverse import TransverseLinearization
 from butterfly_robot.errors import ConvergenceError
 
 __all__ = [
+    "MAX_CONTROL_RATE",
+    "MAX_DESIGN_TICKS",
     "SUBSTEPS",
+    "check_control_rate",
     "design_sampled",
     "sampled_monodromy",
     "sampled_multipliers",
@@ -64,6 +67,29 @@ GainFn = Callable[[ArrayLike], ArrayLike]
 SUBSTEPS = 8
 #: A last tick shorter than this fraction of ``h`` is dropped from the monodromy.
 _TAIL_MIN = 1e-9
+#: Largest control rate (Hz) of a sampled design, a loop or an export: ten times the
+#: robot's 1 kHz loop. The design costs time and memory per tick of the period: on the
+#: default orbit (T = 1.95 s) ``butterfly-robot stabilize --control-rate 1e4`` takes
+#: 41 s and 140 MB, ``1e5`` 263 s and 420 MB, and 1e7 Hz grew past 20 GB.
+MAX_CONTROL_RATE = 1e4
+#: Largest number of ticks in one period of a sampled design (``round(T * rate)``):
+#: a period of 5 s at 10 kHz, 50 s at 1 kHz (about 100 s of design time at the bound).
+MAX_DESIGN_TICKS = 50_000
+
+
+def check_control_rate(value: object, label: str = "`control_rate`") -> float:
+    """``value`` as a control rate in ``(0, MAX_CONTROL_RATE]`` Hz, or a ``ValueError``
+    whose message names ``label`` (the setting as the user spelled it) and the bound."""
+    return real(
+        "control_rate",
+        value,
+        "Hz",
+        lo=0.0,
+        lo_open=True,
+        hi=MAX_CONTROL_RATE,
+        error=ValueError,
+        label=label,
+    )
 
 
 def sampled_transverse_system(
@@ -215,8 +241,15 @@ def design_sampled(
         Samples at the ``N + 1`` tick times ``k T / N`` (the last is the first tick of
         the next period); ``K`` has shape ``(N + 1, 1, 3)``.
     """
-    rate = real("control_rate", control_rate, lo=0.0, lo_open=True, error=ValueError)
+    rate = check_control_rate(control_rate)
     n_ticks = round(lin.period * rate)
+    if n_ticks > MAX_DESIGN_TICKS:
+        raise ValueError(
+            f"`control_rate` = {rate:g} Hz gives {n_ticks} ticks per period of the orbit "
+            f"(T = {lin.period:.4g} s), more than the {MAX_DESIGN_TICKS} a sampled design "
+            f"may take (MAX_DESIGN_TICKS); lower it to at most "
+            f"{MAX_DESIGN_TICKS / lin.period:.4g} Hz"
+        )
     if n_ticks < 8:
         raise ValueError(
             f"`control_rate` = {rate:g} Hz gives {n_ticks} ticks per period of the orbit "

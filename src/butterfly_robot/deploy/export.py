@@ -41,6 +41,7 @@ from butterfly_robot.control.observer import (
     ekf_functions,
     initial_covariance,
 )
+from butterfly_robot.control.sampled import check_control_rate
 
 __all__ = [
     "EXPORT_FILES",
@@ -100,7 +101,11 @@ class ExportSettings:
     position_limit: float = 1.0
 
     def __post_init__(self) -> None:
-        for key in ("control_rate", "torque_limit", "camera_timeout", "y_limit", "position_limit"):
+        rate = check_control_rate(
+            self.control_rate, "`control_rate` (--control-rate, `loop.control_rate_hz`)"
+        )
+        object.__setattr__(self, "control_rate", rate)
+        for key in ("torque_limit", "camera_timeout", "y_limit", "position_limit"):
             object.__setattr__(
                 self, key, real(key, getattr(self, key), lo=0.0, lo_open=True, error=ValueError)
             )

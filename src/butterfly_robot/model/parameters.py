@@ -8,6 +8,17 @@ from typing import Any
 
 from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
+from butterfly_robot.model.bounds import (
+    FRAME_INERTIA_MAX,
+    FRAME_INERTIA_MIN,
+    GRAVITY_MAX,
+    GRAVITY_MIN,
+    INERTIA_MIN,
+    LENGTH_MAX,
+    LENGTH_MIN,
+    MASS_MAX,
+    MASS_MIN,
+)
 from butterfly_robot.model.shapes import Butterfly, Shape
 
 __all__ = ["BallParameters", "RobotParameters", "thin_shell_inertia"]
@@ -18,8 +29,22 @@ def thin_shell_inertia(mass: float, radius: float) -> float:
     return 2.0 / 3.0 * mass * radius**2
 
 
-def _check_positive(key: str, value: object, unit: str) -> float:
-    return real(key, value, unit, lo=0.0, lo_open=True)
+#: Range of each parameter of the ball (:mod:`butterfly_robot.model.bounds`).
+_BALL_RANGES = {
+    "mass": (MASS_MIN, MASS_MAX),
+    "radius": (LENGTH_MIN, LENGTH_MAX),
+    "half_gap": (LENGTH_MIN, LENGTH_MAX),
+    "inertia": (INERTIA_MIN, None),
+}
+
+
+def check_ball_value(key: str, value: object) -> float:
+    """``ball.<key>`` as a float within its physical range, or a ``ConfigError``."""
+    lo, hi = _BALL_RANGES[key]
+    return real(f"ball.{key}", value, _UNITS[key], lo=lo, hi=hi)
+
+
+_UNITS = {"mass": "kg", "radius": "m", "half_gap": "m", "inertia": "kg m^2"}
 
 
 #: Relative slack on the thin-shell bound of the ball inertia (the thesis' table rounds
@@ -52,13 +77,8 @@ class BallParameters:
     inertia_from_shell: bool = False
 
     def __post_init__(self) -> None:
-        for key, unit in (
-            ("mass", "kg"),
-            ("radius", "m"),
-            ("half_gap", "m"),
-            ("inertia", "kg m^2"),
-        ):
-            object.__setattr__(self, key, _check_positive(f"ball.{key}", getattr(self, key), unit))
+        for key in ("mass", "radius", "half_gap", "inertia"):
+            object.__setattr__(self, key, check_ball_value(key, getattr(self, key)))
         if self.half_gap >= self.radius:
             raise ConfigError(
                 f"`ball.radius` = {self.radius!r} m must be larger than `ball.half_gap` = "
@@ -100,12 +120,16 @@ class RobotParameters:
     gravity: float = 9.81
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "frame_inertia", _check_positive("frame.inertia", self.frame_inertia, "kg m^2")
+        jf = real(
+            "frame.inertia",
+            self.frame_inertia,
+            "kg m^2",
+            lo=FRAME_INERTIA_MIN,
+            hi=FRAME_INERTIA_MAX,
         )
-        object.__setattr__(
-            self, "gravity", _check_positive("environment.gravity", self.gravity, "m s^-2")
-        )
+        object.__setattr__(self, "frame_inertia", jf)
+        g = real("environment.gravity", self.gravity, "m s^-2", lo=GRAVITY_MIN, hi=GRAVITY_MAX)
+        object.__setattr__(self, "gravity", g)
         if not isinstance(self.ball, BallParameters):
             raise ConfigError(f"`ball` must be a BallParameters, got {type(self.ball).__name__}")
 

@@ -19,6 +19,7 @@ import casadi as ca
 
 from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
+from butterfly_robot.model.bounds import LENGTH_MAX, LENGTH_MIN
 
 __all__ = [
     "Butterfly",
@@ -50,7 +51,8 @@ class Shape(Protocol):
 
 
 def _positive(key: str, value: float) -> float:
-    return real(key, value, "m", lo=0.0, lo_open=True)
+    """A length of the contour in ``[LENGTH_MIN, LENGTH_MAX]`` m."""
+    return real(key, value, "m", lo=LENGTH_MIN, hi=LENGTH_MAX)
 
 
 def _store(obj: Any, name: str, value: Any) -> None:
@@ -74,7 +76,7 @@ class Butterfly:
 
     def __post_init__(self) -> None:
         _store(self, "a", _positive("frame.a", self.a))
-        _store(self, "b", real("frame.b", self.b, "m", lo=0.0))
+        _store(self, "b", real("frame.b", self.b, "m", lo=0.0, hi=LENGTH_MAX))
         if self.b >= self.a:
             raise ConfigError(
                 f"`frame.b` = {self.b!r} must be smaller than `frame.a` = {self.a!r}, "
@@ -149,6 +151,7 @@ class FourierShape:
         for i, c in enumerate(coeffs):
             if not isinstance(c, int | float) or isinstance(c, bool) or not math.isfinite(float(c)):
                 raise ConfigError(f"`frame.coefficients[{i}]` must be a finite number, got {c!r}")
+            real(f"frame.coefficients[{i}]", c, "m", lo=-LENGTH_MAX, hi=LENGTH_MAX)
         object.__setattr__(self, "coefficients", tuple(float(c) for c in coeffs))
         _positive("frame.coefficients[0]", self.coefficients[0])
 

@@ -48,6 +48,7 @@ from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
 from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF
+from butterfly_robot.control.sampled import check_control_rate
 from butterfly_robot.errors import CompilerError
 from butterfly_robot.model.parameters import RobotParameters
 from butterfly_robot.model.robot import Robot
@@ -74,6 +75,11 @@ INTERRUPT_EVERY = 100
 PROGRESS_EVERY_S = 0.5
 #: Largest number of stored samples of one run (``duration / sample_dt``).
 MAX_SAMPLES = 1e6
+#: Largest number of control ticks of one run (``duration * control_rate``): 10^4 s at
+#: the robot's 1 kHz, the longest run MAX_SAMPLES lets store. The compiled loop takes
+#: about 2 us a tick (20 s at the bound), the Python loop about 50 times more; with
+#: ``record_measurements`` each tick keeps 56 bytes (0.56 GB at the bound).
+MAX_TICKS = 1e7
 #: Default acceleration uncertainty of the observer (rad/s^2): what a model that has not
 #: been calibrated needs. The robot of the synthetic logs (frame inertia +20 %, ball
 #: inertia -20 %) rolls for 20 s at 0.05 and 0.03, and is lost within 5 s at 0.02 and
@@ -264,24 +270,45 @@ class LoopOptions:
         def name(key: str) -> str:
             # The same setting has three spellings; the message gives all that exist.
             spell = _SPELLINGS.get(key)
+            if key == "duration":
+                return "`duration` (--duration)"
             return f"`{key}` (`loop.{spell[0]}`, {spell[1]})" if spell else f"`{key}`"
 
         def num(key: str, **kw: Any) -> float:
             return real(key, getattr(self, key), error=ValueError, label=name(key), **kw)
 
-        for key in ("duration", "control_rate", "sample_dt", "sigma_acc"):
+        for key in ("duration", "sample_dt", "sigma_acc"):
             object.__setattr__(self, key, num(key, lo=0.0, lo_open=True))
+        object.__setattr__(
+            self, "control_rate", check_control_rate(self.control_rate, name("control_rate"))
+        )
         for key in ("camera_latency", "camera_noise", "coulomb", "viscous"):
             object.__setattr__(self, key, num(key, lo=0.0))
         if self.coulomb_backward is not None:
             object.__setattr__(self, "coulomb_backward", num("coulomb_backward", lo=0.0))
         if self.duration / self.sample_dt > MAX_SAMPLES:
             raise ValueError(
-                f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
-                f"more than {MAX_SAMPLES:g}; shorten the run or raise `sample_dt`"
+                f"`duration` (--duration) = {self.duration:g} s stores "
+                f"{self.duration / self.sample_dt:.3g} samples (one every `sample_dt` = "
+                f"{self.sample_dt:g} s), more than {MAX_SAMPLES:g} (MAX_SAMPLES); shorten the "
+                f"run to at most {MAX_SAMPLES * self.sample_dt:g} s or raise `sample_dt`"
+            )
+        ticks = self.duration * self.control_rate
+        if ticks > MAX_TICKS:
+            raise ValueError(
+                f"`duration` (--duration) = {self.duration:g} s at {name('control_rate')} = "
+                f"{self.control_rate:g} Hz is {ticks:.3g} control ticks, more than "
+                f"{MAX_TICKS:.0e} (MAX_TICKS); shorten the run or lower the control rate"
             )
         if self.camera_rate is not None:
-            rate = num("camera_rate", lo=0.0, lo_open=True, hi=self.control_rate)
+            rate = num("camera_rate", lo=0.0, lo_open=True)
+            if rate > self.control_rate:
+                raise ValueError(
+                    f"{name('camera_rate')} = {rate:g} Hz exceeds {name('control_rate')} = "
+                    f"{self.control_rate:g} Hz: the controller takes at most one camera "
+                    f"frame per tick, so the camera rate must not exceed the control rate; "
+                    f"raise the control rate or lower the camera rate"
+                )
             object.__setattr__(self, "camera_rate", rate)
         if self.encoder_counts is not None:
             counts = integer(

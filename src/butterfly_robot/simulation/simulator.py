@@ -102,14 +102,28 @@ class SimulationOptions:
             object.__setattr__(self, key, v)
             return v
 
-        num("duration", lo=0.0, lo_open=True)
+        object.__setattr__(
+            self,
+            "duration",
+            real(
+                "duration",
+                self.duration,
+                "s",
+                lo=0.0,
+                lo_open=True,
+                error=ValueError,
+                label="`duration` (--duration)",
+            ),
+        )
         num("sample_dt", lo=0.0, lo_open=True)
         num("rtol", lo=RTOL_MIN, hi=RTOL_MAX)
         num("atol", lo=RTOL_MIN, hi=RTOL_MAX)
         if self.duration / self.sample_dt > MAX_SAMPLES:
             raise ValueError(
-                f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
-                f"more than {MAX_SAMPLES:g}; shorten the run or raise `sample_dt`"
+                f"`duration` (--duration) = {self.duration:g} s stores "
+                f"{self.duration / self.sample_dt:.3g} samples (one every `sample_dt` = "
+                f"{self.sample_dt:g} s), more than {MAX_SAMPLES:g} (MAX_SAMPLES); shorten the "
+                f"run to at most {MAX_SAMPLES * self.sample_dt:g} s or raise `sample_dt`"
             )
         if self.method not in METHODS:
             raise ValueError(
