@@ -13,6 +13,7 @@ __all__ = [
     "ConfigError",
     "ConvergenceError",
     "FrameGeometryError",
+    "MissingExtraError",
     "OutputPathError",
     "VHCError",
 ]
@@ -37,6 +38,12 @@ class VHCError(ButterflyError, ValueError):
 class OutputPathError(ButterflyError, ValueError):
     """An output path is refused: it exists and the package did not write it, it holds
     the current or home folder, or its parent folder is missing (see ``docs/reliability.md``)."""
+
+
+class MissingExtraError(ButterflyError, ValueError, ImportError):
+    """An option needs an optional dependency that is not installed (the message names
+    the extra to install, e.g. ``pip install 'butterfly-robot[dask]'``, and the option's
+    default that needs none)."""
 
 
 class CompilerError(ButterflyError, RuntimeError):

@@ -1,4 +1,12 @@
-"""The simulation commands: ``simulate``, ``stabilize`` and ``robustness``."""
+"""The simulation commands: ``simulate``, ``stabilize`` and ``robustness``.
+
+When a command that judges runs succeeds (``docs/reliability.md``, exit codes): it
+exits 0 only when its runs held the orbit (verdict ``held``) at the share it requires,
+and 1 otherwise. ``simulate`` judges one run, which must be held. ``robustness``
+requires at least ``--min-held`` of its runs held (default :data:`MIN_HELD`, 0.99: the
+99 % the package aims at); a study in which no run is held, or a run was lost with its
+worker, never succeeds.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +22,9 @@ from butterfly_robot.cli._output import Progress, print_summary
 CONTROLLERS = ("none", "feedforward", "stabilizing")
 #: Integrator tolerance of ``simulate`` (rtol = atol).
 DEFAULT_RTOL = 1e-9
+#: Default share of held runs a ``robustness`` study needs to exit 0 (``--min-held``):
+#: the 99 % of runs the package aims at on every robot.
+MIN_HELD = 0.99
 
 
 _LOOP_FLAGS = {
@@ -226,8 +237,12 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
+    from butterfly_robot._checks import real
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
+    min_held = real(
+        "min_held", args.min_held, lo=0.0, hi=1.0, error=ValueError, label="`--min-held`"
+    )
     cfg = _load(args)
     spec = RobustnessSpec(
         runs=args.runs,
@@ -256,6 +271,15 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         print(
             f"error: {len(res.lost)} of {spec.runs} runs were lost with their workers "
             "(listed under `lost`); they count as not held",
+            file=sys.stderr,
+        )
+        return 1
+    held = res.table.count("held")
+    if held == 0 or res.success_rate < min_held:
+        print(
+            f"butterfly-robot robustness: {held} of {spec.runs} runs held "
+            f"({res.success_rate:.1%}), below --min-held {min_held:g}: the study did not "
+            "succeed (exit 1)",
             file=sys.stderr,
         )
         return 1
@@ -376,7 +400,9 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
 
     p = sub.add_parser("robustness", help="Monte-Carlo study of the realistic stabilized loop")
     common(p)
-    p.add_argument("--runs", type=int, default=200)
+    p.add_argument(
+        "--runs", type=int, default=200, help="runs of the study (default 200, at most 10^6)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=20.0, metavar="S")
     p.add_argument("--theta-error", type=float, default=0.02, metavar="RAD")
@@ -393,6 +419,14 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         choices=("realistic", "sampled", "continuous"),
         default="realistic",
         help="realistic loop, sampled ideal loop, or the fast continuous native loop",
+    )
+    p.add_argument(
+        "--min-held",
+        type=float,
+        default=MIN_HELD,
+        metavar="FRACTION",
+        help=f"exit 0 only if at least this share of the runs is held (default {MIN_HELD:g}); "
+        "a study with no run held exits 1 whatever it is",
     )
     p.add_argument("--progress", action="store_true", help="show progress even with --json")
     _add_friction_limit(p)

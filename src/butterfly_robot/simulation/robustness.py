@@ -32,22 +32,27 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+import operator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
+from butterfly_robot._checks import integer, real
 from butterfly_robot.cluster import LostTask, run_tasks
 
 __all__ = [
     "LOOPS",
+    "MAX_RUNS",
     "RobustnessResult",
     "RobustnessRun",
     "RobustnessSpec",
+    "RunTable",
     "run_robustness",
+    "run_seed",
     "run_seeds",
 ]
 
@@ -55,6 +60,11 @@ FloatArray = NDArray[np.float64]
 
 #: The loops a study can run (see the module doc).
 LOOPS = ("realistic", "sampled", "continuous")
+#: Most runs of one study. The runs are drawn, submitted and collected a window at a
+#: time (:func:`butterfly_robot.cluster.run_tasks`), and each run that comes back keeps
+#: :data:`RunTable.BYTES_PER_RUN` bytes of columns: about 0.14 GB at the bound. At
+#: about 20 realistic runs of 20 s per second on 2 cores, the bound is half a day.
+MAX_RUNS = 10**6
 
 
 @dataclass(frozen=True)
@@ -78,15 +88,31 @@ class RobustnessSpec:
                 "`mismatch` must be 0 with loop='continuous' (the native simulator compiles "
                 "one plant); use loop='sampled' or 'realistic' to study model mismatch"
             )
-        if not isinstance(self.runs, int) or self.runs < 1:
-            raise ValueError(f"`runs` must be an integer >= 1, got {self.runs!r}")
-        for key in ("duration",):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"`{key}` must be > 0, got {getattr(self, key)!r}")
+
+        # The CLI flags are the fields' names with dashes.
+        def flag(key: str) -> str:
+            return f"`{key}` (--{key.replace('_', '-')})"
+
+        runs = integer("runs", self.runs, lo=1, hi=MAX_RUNS, error=ValueError, label=flag("runs"))
+        object.__setattr__(self, "runs", runs)
+        seed = integer("seed", self.seed, lo=0, error=ValueError, label=flag("seed"))
+        object.__setattr__(self, "seed", seed)
+        dur = real(
+            "duration",
+            self.duration,
+            "s",
+            lo=0.0,
+            lo_open=True,
+            error=ValueError,
+            label=flag("duration"),
+        )
+        object.__setattr__(self, "duration", dur)
         for key in ("theta_error", "speed_error", "mismatch"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"`{key}` must be a finite number >= 0, got {v!r}")
+            v = real(key, getattr(self, key), lo=0.0, error=ValueError, label=flag(key))
+            object.__setattr__(self, key, v)
+        if self.mu is not None:
+            mu = real("mu", self.mu, lo=0.0, error=ValueError, label=flag("mu"))
+            object.__setattr__(self, "mu", mu)
 
 
 @dataclass(frozen=True)
@@ -112,6 +138,181 @@ class RobustnessRun:
         return self.verdict == "held"
 
 
+class RunTable(Sequence[RobustnessRun]):
+    """The runs of a study as columns: a sequence of :class:`RobustnessRun`, each made
+    when it is read, in the order of the runs' indices.
+
+    A million runs as objects would take about 0.8 GB; as columns they take
+    :data:`BYTES_PER_RUN` bytes each. Rows are added as runs finish, in any order
+    (:meth:`add`); the table grows by doubling, never to more rows than have come back.
+    """
+
+    #: Bytes a run keeps: 17 float64 columns, one int64 index, 3 one-byte columns.
+    BYTES_PER_RUN = 17 * 8 + 8 + 3
+    _FLOATS = ("theta_error", "speed_error", "t_end", "mu_required")
+    _TRIPLES = ("mismatch", "transverse_error_final", "last_period_max")
+
+    def __init__(self, capacity: int = 64) -> None:
+        cap = max(1, int(capacity))
+        self._n = 0
+        self._sorted = True
+        self._index = np.zeros(cap, dtype=np.int64)
+        self._f = {k: np.zeros(cap) for k in self._FLOATS}
+        self._t = {k: np.zeros((cap, 3)) for k in self._TRIPLES}
+        self._rolled = np.zeros(cap, dtype=np.bool_)
+        self._has_lpm = np.zeros(cap, dtype=np.bool_)
+        self._status = np.zeros(cap, dtype=np.uint8)
+        self._verdict = np.zeros(cap, dtype=np.uint8)
+        # Codes of the status and verdict strings, in the order first seen.
+        self._names: list[str] = []
+
+    @classmethod
+    def from_runs(cls, runs: Any) -> RunTable:
+        """A table of the :class:`RobustnessRun` objects ``runs`` (any iterable)."""
+        rows = list(runs)
+        table = cls(len(rows))
+        for r in rows:
+            table.add(r)
+        return table
+
+    def _code(self, name: str) -> int:
+        try:
+            return self._names.index(name)
+        except ValueError:
+            self._names.append(name)
+            return len(self._names) - 1
+
+    def _grow(self) -> None:
+        cap = 2 * len(self._index)
+
+        def bigger(a: NDArray[Any]) -> NDArray[Any]:
+            out = np.zeros((cap, *a.shape[1:]), dtype=a.dtype)
+            out[: len(a)] = a
+            return out
+
+        self._index = bigger(self._index)
+        self._f = {k: bigger(v) for k, v in self._f.items()}
+        self._t = {k: bigger(v) for k, v in self._t.items()}
+        self._rolled, self._has_lpm = bigger(self._rolled), bigger(self._has_lpm)
+        self._status, self._verdict = bigger(self._status), bigger(self._verdict)
+
+    def add(self, run: RobustnessRun) -> None:
+        """Append one run (rows are kept in index order when read)."""
+        if self._n == len(self._index):
+            self._grow()
+        i = self._n
+        if i and run.index < self._index[i - 1]:
+            self._sorted = False
+        self._index[i] = run.index
+        for k in self._FLOATS:
+            self._f[k][i] = getattr(run, k)
+        self._t["mismatch"][i] = run.mismatch
+        self._t["transverse_error_final"][i] = run.transverse_error_final
+        lpm = run.last_period_max
+        self._has_lpm[i] = lpm is not None
+        self._t["last_period_max"][i] = lpm if lpm is not None else (math.nan,) * 3
+        self._rolled[i] = run.rolled_one_way
+        self._status[i] = self._code(run.status)
+        self._verdict[i] = self._code(run.verdict)
+        self._n += 1
+
+    def _order(self) -> None:
+        if self._sorted:
+            return
+        o = np.argsort(self._index[: self._n], kind="stable")
+        n = self._n
+        self._index[:n] = self._index[:n][o]
+        for d in (self._f, self._t):
+            for v in d.values():
+                v[:n] = v[:n][o]
+        for name in ("_rolled", "_has_lpm", "_status", "_verdict"):
+            a = getattr(self, name)
+            a[:n] = a[:n][o]
+        self._sorted = True
+
+    def __len__(self) -> int:
+        return self._n
+
+    def _row(self, i: int) -> RobustnessRun:
+        def triple(k: str) -> tuple[float, float, float]:
+            a = self._t[k][i]
+            return (float(a[0]), float(a[1]), float(a[2]))
+
+        return RobustnessRun(
+            index=int(self._index[i]),
+            theta_error=float(self._f["theta_error"][i]),
+            speed_error=float(self._f["speed_error"][i]),
+            mismatch=triple("mismatch"),
+            status=self._names[self._status[i]],
+            rolled_one_way=bool(self._rolled[i]),
+            t_end=float(self._f["t_end"][i]),
+            transverse_error_final=triple("transverse_error_final"),
+            mu_required=float(self._f["mu_required"][i]),
+            verdict=self._names[self._verdict[i]],
+            last_period_max=triple("last_period_max") if self._has_lpm[i] else None,
+        )
+
+    @overload
+    def __getitem__(self, i: int) -> RobustnessRun: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> tuple[RobustnessRun, ...]: ...
+
+    def __getitem__(self, i: int | slice) -> RobustnessRun | tuple[RobustnessRun, ...]:
+        self._order()
+        if isinstance(i, slice):
+            return tuple(self._row(j) for j in range(*i.indices(self._n)))
+        j = operator.index(i)
+        if j < 0:
+            j += self._n
+        if not 0 <= j < self._n:
+            raise IndexError(f"run {i} of a table of {self._n}")
+        return self._row(j)
+
+    def __iter__(self) -> Iterator[RobustnessRun]:
+        self._order()
+        for j in range(self._n):
+            yield self._row(j)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sequence) or len(other) != len(self):
+            return False
+        return all(a == b for a, b in zip(self, other, strict=True))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"RunTable({self._n} runs)"
+
+    # Columns for the statistics (views in index order; do not modify).
+    def column(self, key: str) -> NDArray[Any]:
+        """One column in run order: a float field, a triple field (shape ``(n, 3)``),
+        ``"status"`` or ``"verdict"`` (arrays of str), ``"rolled_one_way"``."""
+        self._order()
+        n = self._n
+        if key in self._f:
+            return self._f[key][:n]
+        if key in self._t:
+            return self._t[key][:n]
+        if key in ("status", "verdict"):
+            codes = (self._status if key == "status" else self._verdict)[:n]
+            names = np.array(self._names or [""], dtype=object)
+            return names[codes]
+        if key == "rolled_one_way":
+            return self._rolled[:n]
+        raise KeyError(key)
+
+    def count(self, value: Any, key: str = "verdict") -> int:
+        """Runs whose ``key`` (``verdict`` or ``status``) is ``value``; a run object
+        gives its number of occurrences, as for any sequence."""
+        if isinstance(value, RobustnessRun):
+            return sum(r == value for r in self)
+        if value not in self._names:
+            return 0
+        codes = (self._verdict if key == "verdict" else self._status)[: self._n]
+        return int(np.count_nonzero(codes == self._names.index(value)))
+
+
 @dataclass(frozen=True)
 class RobustnessResult:
     """All runs and their statistics.
@@ -122,18 +323,27 @@ class RobustnessResult:
     """
 
     spec: RobustnessSpec
-    runs: tuple[RobustnessRun, ...]
+    runs: Sequence[RobustnessRun]
     lost: tuple[LostTask, ...] = ()
+
+    def __post_init__(self) -> None:
+        # One representation for the statistics, whatever sequence was given.
+        if not isinstance(self.runs, RunTable):
+            object.__setattr__(self, "runs", RunTable.from_runs(self.runs))
+
+    @property
+    def table(self) -> RunTable:
+        """The runs as columns."""
+        return cast(RunTable, self.runs)  # made so by __post_init__
 
     @property
     def success_rate(self) -> float:
-        return sum(r.success for r in self.runs) / (len(self.runs) + len(self.lost))
+        return self.table.count("held") / (len(self.runs) + len(self.lost))
 
     def final_error_percentiles(self, q: tuple[float, ...] = (50, 90, 99)) -> dict[str, Any]:
         """Percentiles of ``|y|``, ``|y_dot|``, ``|I|`` at the end of the completed runs."""
-        ok = np.array(
-            [np.abs(r.transverse_error_final) for r in self.runs if r.status == "completed"]
-        )
+        t = self.table
+        ok = np.abs(t.column("transverse_error_final")[t.column("status") == "completed"])
         if ok.size == 0:
             return {}
         return {
@@ -151,7 +361,7 @@ class RobustnessResult:
         """Runs per verdict (the order of :data:`butterfly_robot.simulation.verdict.VERDICTS`)."""
         from butterfly_robot.simulation.verdict import VERDICTS
 
-        counts = {v: sum(r.verdict == v for r in self.runs) for v in VERDICTS}
+        counts = {v: self.table.count(v) for v in VERDICTS}
         out = {v: n for v, n in counts.items() if n}
         if self.lost:
             out["lost"] = len(self.lost)
@@ -169,7 +379,9 @@ class RobustnessResult:
             "verdicts": self.verdicts(),
             "failures": self.failures(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
-            "mu_required_p99": float(np.percentile([r.mu_required for r in self.runs], 99)),
+            "mu_required_p99": float(np.percentile(self.table.column("mu_required"), 99))
+            if len(self.runs)
+            else math.nan,
             "spec": asdict(self.spec),
         }
 
@@ -183,21 +395,47 @@ def _stabilizer(config_json: str, control_rate: float | None) -> Any:
     return stabilizer_from_config(cfg, control_rate=control_rate)
 
 
-def run_seeds(spec: RobustnessSpec) -> list[tuple[list[float], int]]:
-    """Each run's draws ``(theta error, speed error, 3 mismatches)`` and its loop's seed.
+def run_seed(spec: RobustnessSpec, index: int) -> tuple[list[float], int]:
+    """Run ``index``'s draws ``(theta error, speed error, 3 mismatches)`` and its loop's
+    seed, made alone (nothing is drawn for the other runs).
 
-    Run ``i`` takes child ``i`` of ``SeedSequence(spec.seed)``; that child's two children
-    give the draws and the seed of the loop's noise.
+    Run ``i`` takes child ``i`` of ``SeedSequence(spec.seed)`` (the ``i``-th of its
+    ``spawn``, built directly from its spawn key); that child's two children give the
+    draws and the seed of the loop's noise.
     """
     scale = np.array(
         [spec.theta_error, spec.speed_error, spec.mismatch, spec.mismatch, spec.mismatch]
     )
-    out = []
-    for child in np.random.SeedSequence(spec.seed).spawn(spec.runs):
-        draw_seq, noise_seq = child.spawn(2)
-        draws = np.random.default_rng(draw_seq).uniform(-1.0, 1.0, 5) * scale
-        out.append((draws.tolist(), int(noise_seq.generate_state(1, np.uint64)[0])))
-    return out
+    child = np.random.SeedSequence(spec.seed, spawn_key=(index,))
+    draw_seq, noise_seq = child.spawn(2)
+    draws = np.random.default_rng(draw_seq).uniform(-1.0, 1.0, 5) * scale
+    return draws.tolist(), int(noise_seq.generate_state(1, np.uint64)[0])
+
+
+def run_seeds(spec: RobustnessSpec) -> list[tuple[list[float], int]]:
+    """:func:`run_seed` of every run, as a list (for small studies)."""
+    return [run_seed(spec, i) for i in range(spec.runs)]
+
+
+class _Tasks(Sequence[tuple[Any, ...]]):
+    """The study's task arguments, each made when it is submitted."""
+
+    def __init__(self, config_json: str, spec: RobustnessSpec) -> None:
+        self._config_json = config_json
+        self._spec = spec
+        self._spec_dict = asdict(spec)
+
+    def __len__(self) -> int:
+        return self._spec.runs
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        j = operator.index(i)
+        if not 0 <= j < len(self):
+            raise IndexError(j)
+        draws, seed = run_seed(self._spec, j)
+        return (self._config_json, self._spec_dict, j, draws, seed)
 
 
 def _one_run(
@@ -284,11 +522,33 @@ def run_robustness(
         ``progress(done, total)`` each time a run finishes.
     """
     sp = spec if spec is not None else RobustnessSpec()
+    _check_runs(config, sp)
     config_json = json.dumps(config.to_dict())
-    spec_dict = asdict(sp)
-    tasks = [
-        (config_json, spec_dict, i, draws, seed) for i, (draws, seed) in enumerate(run_seeds(sp))
-    ]
-    out = run_tasks(_one_run, tasks, executor=executor, progress=progress)
-    runs = tuple(r for r in out.results if r is not None)
-    return RobustnessResult(sp, runs, out.lost)
+    table = RunTable()
+    out = run_tasks(
+        _one_run,
+        _Tasks(config_json, sp),
+        executor=executor,
+        progress=progress,
+        collect=lambda i, run: table.add(run),
+    )
+    return RobustnessResult(sp, table, out.lost)
+
+
+def _check_runs(config: Any, spec: RobustnessSpec) -> None:
+    """Refuse, before any run starts, what every run would refuse (a loop too long for
+    its ticks or samples, a bad ``[loop]`` table): one message, not one per run."""
+    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options
+    from butterfly_robot.simulation.simulator import SimulationOptions
+
+    if spec.loop == "continuous":
+        SimulationOptions(duration=spec.duration, mu=spec.mu, compiled=True)
+        return
+    m = spec.mismatch
+    loop_options(
+        config.loop,
+        realistic=spec.loop == "realistic",
+        duration=spec.duration,
+        mu=spec.mu,
+        mismatch=Mismatch(m, m, m),
+    )
