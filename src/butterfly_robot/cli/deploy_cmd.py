@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     print_summary(result.summary(), args.json)
     if args.out and not args.json:
         print(f"wrote {args.out}/replay.csv, replay.json, replay.png")
+    problem = result.disagreement()
+    if problem is not None:
+        # The replay ran, but its two controllers are not the same controller.
+        print(f"butterfly-robot replay: {problem}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 

@@ -150,15 +150,10 @@ def study_executor(settings: ClusterSettings | None = None) -> Iterator[Executor
         return
     distributed = _dask()
     if s.workers is not None:
-        # Processes, one thread each: the loop holds the GIL, and a worker that dies
-        # must not take the others with it.
-        with (
-            distributed.LocalCluster(
-                n_workers=s.workers, threads_per_worker=1, processes=True, dashboard_address=None
-            ) as cluster,
-            distributed.Client(cluster) as client,
-        ):
-            yield client.get_executor(pure=False)
+        from butterfly_robot.cluster._dask_local import local_cluster_executor
+
+        with local_cluster_executor(s.workers) as ex:
+            yield ex
         return
     try:
         client = distributed.Client(s.scheduler, timeout=CONNECT_TIMEOUT_S)

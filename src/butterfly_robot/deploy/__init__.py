@@ -89,7 +89,9 @@ def sources_from_config(
         )
     stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
-    return controller_sources(stab, opts.observer_settings(), settings, x0, config_text)
+    return controller_sources(
+        stab, opts.observer_settings(), settings, x0, config_text, config.to_dict()
+    )
 
 
 def export_controller(

@@ -188,6 +188,7 @@ def controller_sources(
     settings: ExportSettings,
     launch_state: Any,
     config_text: str = "",
+    config_tables: dict[str, Any] | None = None,
 ) -> ControllerSources:
     """Generate every file of the exported controller.
 
@@ -203,6 +204,9 @@ def controller_sources(
         used by ``bfr_init(ctx, NULL)``.
     config_text : str
         The config the motion came from (kept in ``export.json``).
+    config_tables : dict, optional
+        That config's tables (``RobotConfig.to_dict()``), kept in ``export.json`` as
+        ``config_tables`` so that ``replay`` can name what differs from a log's config.
     """
     robot, controller = stabilizer.robot, stabilizer.controller
     x0 = np.asarray(launch_state, dtype=float)
@@ -225,6 +229,8 @@ def controller_sources(
         "design": stabilizer.design.summary(),
         "config": config_text,
     }
+    if config_tables is not None:
+        description["config_tables"] = config_tables
     files["export.json"] = (json.dumps(description, indent=1) + "\n").encode()
     return ControllerSources(files, description)
 

@@ -22,9 +22,18 @@ from numpy.typing import NDArray
 
 from butterfly_robot.logs import RecordedRun
 
-__all__ = ["ReplayResult", "replay"]
+__all__ = ["TORQUE_AGREEMENT_NM", "ReplayResult", "export_mismatch", "replay"]
 
 FloatArray = NDArray[np.float64]
+
+#: Largest |C torque - package torque| (N m) of a replay whose two controllers agree.
+#: Fed the same ticks, the exported C and the package's controller do the same
+#: arithmetic: the software-in-the-loop tests find their torques equal to the bit over
+#: 2 s and within 1e-12 N m over 20 s (tests/test_deploy.py), and a replay of a matching
+#: export gives 0. 1e-9 N m leaves three orders of magnitude for another compiler's
+#: rounding (contracted multiply-adds) and is 10^-8 of the 0.1 N m torque limit; an
+#: export of another config differs by 0.1 N m and more.
+TORQUE_AGREEMENT_NM = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,6 +70,33 @@ class ReplayResult:
     phase: FloatArray
     status: NDArray[np.int64]
     log: dict[str, Any]
+    #: What differs between the config of the replay and the one the exported C was
+    #: made for (``export_mismatch``); empty when they agree or the export does not say.
+    config_mismatch: tuple[str, ...] = ()
+
+    @property
+    def controllers_agree(self) -> bool:
+        """The C and the package's torques agree to :data:`TORQUE_AGREEMENT_NM` (True
+        without the C)."""
+        if self.torque_c is None:
+            return True
+        return bool(np.max(np.abs(self.torque_c - self.torque_python)) <= TORQUE_AGREEMENT_NM)
+
+    def disagreement(self) -> str | None:
+        """One line saying how the two controllers disagree and why; None if they agree."""
+        if self.controllers_agree or self.torque_c is None:
+            return None
+        diff = float(np.max(np.abs(self.torque_c - self.torque_python)))
+        why = (
+            "the export was made for another config: " + "; ".join(self.config_mismatch)
+            if self.config_mismatch
+            else "check that --exported was exported from this --config"
+        )
+        return (
+            f"the exported C and the package's controller disagree by up to {diff:.3g} N m "
+            f"(more than the {TORQUE_AGREEMENT_NM:g} N m of rounding they may differ by); "
+            f"{why}"
+        )
 
     def summary(self) -> dict[str, Any]:
         from butterfly_robot.deploy.library import FAULTS, describe_status
@@ -86,6 +122,8 @@ class ReplayResult:
             out["max_abs_torque_c_minus_python_Nm"] = float(
                 np.max(np.abs(self.torque_c - self.torque_python))
             )
+            out["controllers_agree"] = self.controllers_agree
+            out["config_mismatch"] = list(self.config_mismatch)
         return out
 
     def figure(self) -> Any:
@@ -234,7 +272,11 @@ def replay(
     finally:
         if tmp is not None:
             tmp.cleanup()
+    mismatch: tuple[str, ...] = ()
+    if len(routes) > 1:
+        mismatch = export_mismatch(routes[1].description, config, settings, observer)
     return ReplayResult(
+        config_mismatch=mismatch,
         t=run.t.copy(),
         torque_logged=run.torque.copy(),
         torque_python=torques[0],
@@ -245,3 +287,53 @@ def replay(
         status=status,
         log=run.summary(),
     )
+
+
+def _flat(tables: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in tables.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def export_mismatch(
+    description: dict[str, Any], config: Any, settings: Any, observer: Any
+) -> tuple[str, ...]:
+    """What differs between ``config`` (with its export ``settings`` and ``observer``)
+    and the config an export was made for (its ``export.json`` ``description``): one
+    ``"key: export X, config Y"`` per difference, config keys as in TOML.
+
+    The export's config is its ``config_tables``, else its ``config`` text read as TOML
+    (an empty text is the defaults); an export that records neither gives ``()``.
+    """
+    import tomllib
+    from dataclasses import asdict
+
+    from butterfly_robot.config import RobotConfig
+
+    tables = description.get("config_tables")
+    if tables is None and isinstance(description.get("config"), str):
+        try:
+            tables = RobotConfig.from_dict(tomllib.loads(description["config"])).to_dict()
+        except (ValueError, tomllib.TOMLDecodeError):
+            tables = None
+    theirs: dict[str, Any] = {}
+    if isinstance(tables, dict):
+        theirs.update(_flat(tables))
+    ours = _flat(config.to_dict()) if theirs else {}
+    for name, mine, recorded in (
+        ("settings", asdict(settings), description.get("settings")),
+        ("observer", asdict(observer), description.get("observer")),
+    ):
+        if isinstance(recorded, dict):
+            ours.update(_flat(mine, f"{name}."))
+            theirs.update(_flat(recorded, f"{name}."))
+    out = []
+    for key in sorted(set(ours) | set(theirs)):
+        a, b = theirs.get(key), ours.get(key)
+        if a != b:
+            out.append(f"{key}: export {a!r}, config {b!r}")
+    return tuple(out)
