@@ -257,8 +257,10 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         loop=args.loop,
     )
     from butterfly_robot.cluster import ClusterSettings, study_executor
+    from butterfly_robot.simulation.robustness import check_study
 
     cluster = ClusterSettings(scheduler=args.scheduler, workers=args.workers)
+    check_study(cfg, spec)  # before a cluster starts
     progress = Progress("runs") if (not args.json or args.progress) else None
     with study_executor(cluster) as executor:
         res = run_robustness(cfg, spec, executor=executor, progress=progress)

@@ -51,6 +51,7 @@ __all__ = [
     "RobustnessRun",
     "RobustnessSpec",
     "RunTable",
+    "check_study",
     "run_robustness",
     "run_seed",
     "run_seeds",
@@ -522,7 +523,7 @@ def run_robustness(
         ``progress(done, total)`` each time a run finishes.
     """
     sp = spec if spec is not None else RobustnessSpec()
-    _check_runs(config, sp)
+    check_study(config, sp)
     config_json = json.dumps(config.to_dict())
     table = RunTable()
     out = run_tasks(
@@ -535,7 +536,7 @@ def run_robustness(
     return RobustnessResult(sp, table, out.lost)
 
 
-def _check_runs(config: Any, spec: RobustnessSpec) -> None:
+def check_study(config: Any, spec: RobustnessSpec) -> None:
     """Refuse, before any run starts, what every run would refuse (a loop too long for
     its ticks or samples, a bad ``[loop]`` table): one message, not one per run."""
     from butterfly_robot.simulation.closed_loop import Mismatch, loop_options
