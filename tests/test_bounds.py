@@ -399,3 +399,37 @@ def test_ctrl_c_of_a_dask_study_is_quiet_and_leaves_no_scratch_folder(tmp_path):
     assert proc.returncode == 130
     assert err.strip() == "interrupted", err
     assert list(scratch.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- replay
+
+
+def test_a_replay_whose_controllers_disagree_says_why_and_exits_1(capsys, tmp_path):
+    """A log of the recommended motion replayed against an export of the defaults: the C
+    and the package differ by about 0.1 N m (the old exit 0); the message names the
+    config keys that differ. Against its own export the two agree to the bit: exit 0."""
+    from butterfly_robot.compiled import compiler
+    from butterfly_robot.config import RobotConfig, load_config
+    from butterfly_robot.deploy import export_controller
+    from butterfly_robot.deploy.replay import TORQUE_AGREEMENT_NM
+
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    config = ROOT / "examples" / "recommended_defaults.toml"
+    log_dir = tmp_path / "sim"
+    rc = main(
+        ["simulate", "--config", str(config), "--controller", "stabilizing", "--realistic",
+         "--duration", "0.3", "--out", str(log_dir), "--json"]
+    )  # fmt: skip
+    assert rc in (0, 1)  # too short to be judged held; the log is the point
+    export_controller(RobotConfig(), tmp_path / "defaults")
+    export_controller(load_config(config), tmp_path / "own")
+    capsys.readouterr()
+    argv = ["replay", "--config", str(config), "--log", str(log_dir / "run_measurements.csv")]
+    rc, err = run_main(capsys, *argv, "--exported", str(tmp_path / "defaults"), "--json")
+    line = one_line(err)
+    assert rc == 1
+    assert "disagree" in line and f"{TORQUE_AGREEMENT_NM:g} N m" in line
+    assert "vhc.c: export 0.49" in line and "launch.varphi_dot" in line
+    rc, err = run_main(capsys, *argv, "--exported", str(tmp_path / "own"), "--json")
+    assert rc == 0 and err == ""
