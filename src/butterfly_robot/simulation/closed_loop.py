@@ -77,7 +77,9 @@ PROGRESS_EVERY_S = 0.5
 MAX_SAMPLES = 1e6
 #: Largest number of control ticks of one run (``duration * control_rate``): 10^4 s at
 #: the robot's 1 kHz, the longest run MAX_SAMPLES lets store. The compiled loop takes
-#: about 2 us a tick (20 s at the bound), the Python loop about 50 times more; with
+#: about 15 us a tick (a 20 s run in 0.29 s, ``butterfly-robot simulate --controller
+#: stabilizing --realistic --duration 20 --json``, ``wall_time_s``), 2.5 min at the
+#: bound; the interpreted loop (``--no-compiled``, 57 s) 200 times more. With
 #: ``record_measurements`` each tick keeps 56 bytes (0.56 GB at the bound).
 MAX_TICKS = 1e7
 #: Default acceleration uncertainty of the observer (rad/s^2): what a model that has not

@@ -63,8 +63,9 @@ FloatArray = NDArray[np.float64]
 LOOPS = ("realistic", "sampled", "continuous")
 #: Most runs of one study. The runs are drawn, submitted and collected a window at a
 #: time (:func:`butterfly_robot.cluster.run_tasks`), and each run that comes back keeps
-#: :data:`RunTable.BYTES_PER_RUN` bytes of columns: about 0.14 GB at the bound. At
-#: about 20 realistic runs of 20 s per second on 2 cores, the bound is half a day.
+#: :data:`RunTable.BYTES_PER_RUN` bytes of columns: about 0.15 GB at the bound. At the
+#: 6.7 s that ``butterfly-robot bench`` measured for 200 realistic runs of 20 s on 2
+#: cores, the bound is about 9 hours.
 MAX_RUNS = 10**6
 
 
