@@ -433,3 +433,34 @@ def test_a_replay_whose_controllers_disagree_says_why_and_exits_1(capsys, tmp_pa
     assert "vhc.c: export 0.49" in line and "launch.varphi_dot" in line
     rc, err = run_main(capsys, *argv, "--exported", str(tmp_path / "own"), "--json")
     assert rc == 0 and err == ""
+
+
+# --------------------------------------------------------------------------- more bad input
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["simulate", "--controller", "stabilizing", "--realistic", "--camera-latency", "1e4"],
+            r"--camera-latency\) must be a finite number >= 0 and <= 1",
+        ),
+        (["export-controller", "--out", "{tmp}/x", "--max-latency", "1e9"], r"--max-latency"),
+        (["design-vhc", "--robust", "--robust-samples", "100000000"], r"<= 1000, got 100000000"),
+        (["bench", "--batch", "100000000"], r"`--batch` must be a whole number >= 1 and <= 1e\+06"),
+        (["bench", "--batch", "0"], r"`--batch`"),
+        (["bench", "--repeats", "0"], r"`--repeats` must be a whole number >= 1"),
+        (["bench", "--exported-steps", "-1"], r"`--exported-steps` must be a whole number >= 0"),
+        (["simulate", "--duration", "nan"], r"`duration` \(--duration\) must be a finite number"),
+    ],
+)
+def test_more_bad_inputs_get_one_line_before_any_work(capsys, tmp_path, argv, message):
+    """What a new user tries: a latency of hours (2.9 GB of observer history at 1e4 s),
+    a design over 10^8 plants, a bench of 10^8 runs (refused only after minutes of other
+    measurements), a duration that is not a number."""
+    import re
+
+    start = time.perf_counter()
+    rc, err = run_main(capsys, *(a.format(tmp=tmp_path) for a in argv))
+    assert rc == 2 and re.search(message, one_line(err)), err
+    assert time.perf_counter() - start < 10

@@ -8,12 +8,31 @@ from typing import Any
 
 from butterfly_robot.cli._output import print_json
 
+#: Most steps of ``--exported-steps``: the timing program keeps each step's time (8
+#: bytes) to sort them for the 99.9th percentile, 0.8 GB at the bound.
+MAX_EXPORTED_STEPS = 10**8
+#: Most ``--repeats`` of each measurement (each repeat of the heavy targets is minutes).
+MAX_REPEATS = 100
+
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     import sys
 
+    from butterfly_robot._checks import integer
     from butterfly_robot.perf import run_bench
+    from butterfly_robot.simulation.robustness import MAX_RUNS
 
+    # Checked before the first measurement, not minutes later where each is used.
+    integer("batch", args.batch, lo=1, hi=MAX_RUNS, error=ValueError, label="`--batch`")
+    integer("repeats", args.repeats, lo=1, hi=MAX_REPEATS, error=ValueError, label="`--repeats`")
+    integer(
+        "exported_steps",
+        args.exported_steps,
+        lo=0,
+        hi=MAX_EXPORTED_STEPS,
+        error=ValueError,
+        label="`--exported-steps`",
+    )
     res = run_bench(
         batch=args.batch,
         repeats=args.repeats,

@@ -11,6 +11,11 @@ from butterfly_robot.cli._cluster import add_cluster_arguments
 from butterfly_robot.cli._output import print_json
 from butterfly_robot.errors import ConfigError
 
+#: Most random plants of ``design-vhc --robust-samples``: each is evaluated at every
+#: point the design tries, beside the 16 corners and the nominal plant (21 plants with
+#: the default 4); 1000 make each evaluation about 50 times the default's.
+MAX_ROBUST_SAMPLES = 1000
+
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config
@@ -106,7 +111,11 @@ def _cmd_design_vhc(args: argparse.Namespace) -> int:
             rel,
             rel,
             samples=integer(
-                "robust_samples", args.robust_samples, lo=0, label="`--robust-samples`"
+                "robust_samples",
+                args.robust_samples,
+                lo=0,
+                hi=MAX_ROBUST_SAMPLES,
+                label="`--robust-samples`",
             ),
             launch_error=real(
                 "launch_error", args.launch_error, lo=0.0, hi=0.5, label="`--launch-error`"

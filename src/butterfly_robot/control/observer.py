@@ -54,6 +54,7 @@ from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 
 __all__ = [
+    "MAX_LATENCY_S",
     "P0_DIAG",
     "RADIUS_SIGMA",
     "EKFSettings",
@@ -170,6 +171,11 @@ RADIUS_SIGMA = 1e-4
 #: Initial covariance of the estimate ``(theta, phi, theta_dot, varphi_dot)`` that the
 #: realistic loop and the exported controller start from (rad^2, rad^2/s^2).
 P0_DIAG = (1e-8, 1e-6, 1e-4, 1e-2)
+#: Largest camera latency (s) a loop or an export may assume: 125 times the robot's 8 ms.
+#: The observer keeps a state and a covariance per tick of the latency; a latency of
+#: 10^4 s at 1 kHz took 2.9 GB (``butterfly-robot simulate --controller stabilizing
+#: --realistic --camera-latency 1e4 --duration 1``).
+MAX_LATENCY_S = 1.0
 
 
 @dataclass(frozen=True)

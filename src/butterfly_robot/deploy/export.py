@@ -36,6 +36,7 @@ import numpy as np
 from butterfly_robot._checks import real
 from butterfly_robot._version import __version__
 from butterfly_robot.control.observer import (
+    MAX_LATENCY_S,
     P0_DIAG,
     camera_functions,
     ekf_functions,
@@ -109,7 +110,15 @@ class ExportSettings:
             object.__setattr__(
                 self, key, real(key, getattr(self, key), lo=0.0, lo_open=True, error=ValueError)
             )
-        lat = real("max_latency", self.max_latency, lo=0.0, error=ValueError)
+        lat = real(
+            "max_latency",
+            self.max_latency,
+            "s",
+            lo=0.0,
+            hi=MAX_LATENCY_S,
+            error=ValueError,
+            label="`max_latency` (--max-latency)",
+        )
         object.__setattr__(self, "max_latency", lat)
         safe = real(
             "safe_torque",

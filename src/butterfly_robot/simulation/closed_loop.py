@@ -47,7 +47,7 @@ from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import compile_function, fall_back_to_interpreted, use_compiled
 from butterfly_robot.control.controller import TransverseController
-from butterfly_robot.control.observer import P0_DIAG, EKFSettings, LatencyEKF
+from butterfly_robot.control.observer import MAX_LATENCY_S, P0_DIAG, EKFSettings, LatencyEKF
 from butterfly_robot.control.sampled import check_control_rate
 from butterfly_robot.errors import CompilerError
 from butterfly_robot.model.parameters import RobotParameters
@@ -284,8 +284,9 @@ class LoopOptions:
         object.__setattr__(
             self, "control_rate", check_control_rate(self.control_rate, name("control_rate"))
         )
-        for key in ("camera_latency", "camera_noise", "coulomb", "viscous"):
+        for key in ("camera_noise", "coulomb", "viscous"):
             object.__setattr__(self, key, num(key, lo=0.0))
+        object.__setattr__(self, "camera_latency", num("camera_latency", lo=0.0, hi=MAX_LATENCY_S))
         if self.coulomb_backward is not None:
             object.__setattr__(self, "coulomb_backward", num("coulomb_backward", lo=0.0))
         if self.duration / self.sample_dt > MAX_SAMPLES:
