@@ -4,7 +4,9 @@ Exit codes (also in ``docs/reliability.md``):
 
 ===  ==================================================================================
 0    success
-1    the run ended without success: its verdict is not ``held``, no feasible design, ...
+1    the run ended without success: its verdict is not ``held``; a ``robustness`` study
+     held fewer than ``--min-held`` of its runs (default 0.99) or none; a ``replay``
+     whose exported C and package torques disagree; no feasible design, ...
 2    bad input: usage, configuration, geometry, or a refused output path
 3    the work could not be done: file system error (read-only, full disk), out of
      memory, a numerical method that did not converge, a compiler that failed
