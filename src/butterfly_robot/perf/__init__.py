@@ -224,6 +224,7 @@ def run_bench(
             "wall_s": batch_s,
             "runs_per_second": batch / batch_s,
             "success_rate": study.success_rate,
+            "hold_factor": study.hold_factor().to_dict(),
         },
     }
     if exported_steps > 0:

@@ -121,6 +121,18 @@ def _recommended_summary(study: Study) -> dict[str, Any] | None:
     return out
 
 
+def _hold_text(hf: dict[str, Any] | None) -> str:
+    """``k99 (k50)`` with the parts of k99, from a summary's ``hold_factor``."""
+    if not hf:
+        return "n/a"
+
+    def num(v: float | None) -> str:
+        return "inf" if v is None else f"{v:.3g}"
+
+    parts = ", ".join(f"{k} {num(v)}" for k, v in hf["p99_over_tolerance"].items())
+    return f"{num(hf['k99'])} ({num(hf['k50'])}); p99 over tolerance: {parts}"
+
+
 def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
     """Rows ``(quantity, configured motion, recommended motion)`` of the report."""
     rec = s.get("recommended") or {}
@@ -144,6 +156,9 @@ def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
             f"(|y0| <= {spec['theta_error']:g} rad, ±{spec['speed_error']:.0%} speed, "
             f"±{spec['mismatch']:.0%} mismatch): {verdicts}"
         )
+
+    def hold(r: dict[str, Any] | None) -> str:
+        return _hold_text((r or {}).get("hold_factor"))
 
     def long_run(r: dict[str, Any] | None) -> str:
         if not r:
@@ -183,6 +198,12 @@ def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
         ),
         ("long realistic run", long_run(s.get("realistic")), long_run(rec.get("realistic"))),
         ("realistic Monte-Carlo", held(s.get("robustness")), held(rec.get("robustness"))),
+        (
+            "hold factor k99 (k50): the smallest multiple of the [hold] tolerances within "
+            "which 99 % (50 %) of the Monte-Carlo runs stayed over their last period",
+            hold(s.get("robustness")),
+            hold(rec.get("robustness")),
+        ),
     ]
 
 
@@ -287,6 +308,10 @@ def _key_numbers(s: dict[str, Any]) -> list[tuple[str, Any]]:
         ("ideal stabilized run: verdict", (s["stabilized"] or {}).get("verdict")),
         ("realistic run: verdict", (s["realistic"] or {}).get("verdict")),
         ("robustness: share of runs held", (s["robustness"] or {}).get("success_rate")),
+        (
+            "robustness: hold factor k99 (k50)",
+            _hold_text((s["robustness"] or {}).get("hold_factor")),
+        ),
         (
             "robustness: runs per verdict",
             ", ".join(

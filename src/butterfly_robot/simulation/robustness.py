@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from butterfly_robot.cluster import LostTask, run_tasks
+from butterfly_robot.simulation.hold import HoldFactor, hold_factor, run_ratios
 
 __all__ = [
     "LOOPS",
@@ -105,11 +106,20 @@ class RobustnessRun:
     verdict: str
     #: Largest ``(|y|, |y_dot|, |I|)`` over the judged window (the verdict's basis).
     last_period_max: tuple[float, float, float] | None = None
+    #: The ``[hold]`` tolerances those maxima were judged against, same units.
+    hold_limits: tuple[float, float, float] | None = None
 
     @property
     def success(self) -> bool:
         """The run held the orbit (:mod:`butterfly_robot.simulation.verdict`)."""
         return self.verdict == "held"
+
+    def hold_ratios(self) -> tuple[float, float, float]:
+        """Last-period maxima over their tolerances; ``inf`` for a run off the orbit
+        (:func:`butterfly_robot.simulation.hold.run_ratios`)."""
+        if self.hold_limits is None:
+            return (math.inf, math.inf, math.inf)
+        return run_ratios(self.verdict, self.last_period_max, self.hold_limits)
 
 
 @dataclass(frozen=True)
@@ -157,6 +167,12 @@ class RobustnessResult:
             out["lost"] = len(self.lost)
         return out
 
+    def hold_factor(self) -> HoldFactor:
+        """``k99``, ``k50`` and their parts (:mod:`butterfly_robot.simulation.hold`);
+        lost runs count as never within the tolerances."""
+        never = [(math.inf, math.inf, math.inf)] * len(self.lost)
+        return hold_factor([r.hold_ratios() for r in self.runs] + never)
+
     def failures(self) -> dict[str, int]:
         """Runs that did not hold the orbit, by verdict."""
         return {v: n for v, n in self.verdicts().items() if v != "held"}
@@ -168,6 +184,7 @@ class RobustnessResult:
             "lost": [asdict(t) for t in self.lost],
             "verdicts": self.verdicts(),
             "failures": self.failures(),
+            "hold_factor": self.hold_factor().to_dict(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
             "mu_required_p99": float(np.percentile([r.mu_required for r in self.runs], 99)),
             "spec": asdict(self.spec),
@@ -263,6 +280,7 @@ def _one_run(
         mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
         verdict=verdict.verdict,
         last_period_max=verdict.last_period_max,
+        hold_limits=verdict.limits,
     )
 
 
