@@ -43,12 +43,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         settings=IdentifySettings(bootstrap=args.bootstrap),
         progress=None if quiet else (lambda m: print(f"identify: {m}", file=sys.stderr)),
     )
+    geo = _fit_geometry(args, cfg, runs, res)
     if args.out:
 
         def write(folder: Path) -> None:
             from butterfly_robot.io import atomic_write, atomic_write_json
 
-            atomic_write_json(folder / "identify.json", res.summary())
+            atomic_write_json(folder / "identify.json", _with_geometry(res.summary(), geo))
             fig = res.figure()
             import io
 
@@ -57,11 +58,11 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             atomic_write(folder / "identify.png", lambda fh: fh.write(buf.getvalue()))
 
         write_folder(Path(args.out), write, force=args.force)
-    summary = res.summary()
+    summary = _with_geometry(res.summary(), geo)
     if args.json:
         print_json(summary)
         if args.export:
-            save_config(res.config(cfg), args.export)
+            save_config(_exported(res.config(cfg), geo), args.export)
         return 0
     print(f"{'parameter':<18} {'config':>12} {'identified':>12} {'std. error':>11}  unit")
     for name, e in res.estimates.items():
@@ -86,13 +87,82 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                 f"{log['source']}: {log['malformed_lines']} malformed lines skipped "
                 f"(first: {log['malformed_line_numbers'][:5]})"
             )
+    if geo is not None:
+        _print_geometry(geo)
     if args.out:
         print(f"wrote {args.out}/identify.json, identify.png")
     if args.export:
         # After the table: a config the estimates cannot make is refused, with the numbers shown.
-        save_config(res.config(cfg), args.export)
+        save_config(_exported(res.config(cfg), geo), args.export)
         print(f"wrote {args.export}")
     return 0
+
+
+# -- the rolling geometry and the camera's pose (docs/identification.md, "Geometry") ------
+def _fit_geometry(args: argparse.Namespace, cfg: Any, runs: list[Any], res: Any) -> Any:
+    """The geometry fit of ``--geometry`` (None when off, or by default on logs
+    without the ball)."""
+    from butterfly_robot.identification.geometry import (
+        MIN_FRAMES,
+        GeometrySettings,
+        camera_positions,
+        fit_geometry,
+    )
+
+    choice = args.geometry
+    if choice == "none":
+        return None
+    latency = None
+    est = res.estimates.get("camera_latency")
+    if est is not None and est.free and est.identifiable and est.value is not None:
+        latency = float(est.value)
+    settings = GeometrySettings(
+        target=choice or "radius", latency=latency, bootstrap=args.bootstrap
+    )
+    if choice is None:
+        lat = latency if latency is not None else float(cfg.loop.get("camera_latency_s", 0.0))
+        if sum(len(camera_positions(r, lat)[0]) for r in runs) < MIN_FRAMES:
+            return None
+    return fit_geometry(runs, cfg, settings)
+
+
+def _with_geometry(summary: dict[str, Any], geo: Any) -> dict[str, Any]:
+    return {**summary, "geometry": geo.summary()} if geo is not None else summary
+
+
+def _exported(config: Any, geo: Any) -> Any:
+    """The exported config with the fitted geometry, when it is identified."""
+    return geo.config(config) if geo is not None else config
+
+
+def _print_geometry(geo: Any) -> None:
+    print(
+        f"geometry ({geo.frames} camera frames, {geo.outliers} outliers; "
+        "camera = scale Rot(rotation) world + offset):"
+    )
+    for name, e in geo.estimates.items():
+        state = "identified" if e.identified else f"not identified: {e.reason}"
+        print(
+            f"  {name:<16} {e.config_value:>12.6g} {e.value:>12.6g} {e.stderr:>11.2g}  "
+            f"{e.unit}  ({state})"
+        )
+    for c in geo.confounded:
+        print(f"  confounded: {c['note']}")
+    d = geo.seen_distance
+    print(
+        f"  ball centre from the axle at phi = {d['phi_rad']:.3f} rad: model "
+        f"{d['model'] * 1e3:.3f} mm, camera {d['fitted'] * 1e3:.3f} +- "
+        f"{d['stderr'] * 1e3:.3f} mm ({d['difference'] * 1e3:+.3f} mm)"
+    )
+    for name, e in geo.alternatives.items():
+        print(
+            f"  {name}: {e.value:.6g} +- {e.stderr:.2g} {e.unit} (config {e.config_value:.6g}; "
+            "everything else exact)"
+        )
+    for note in geo.notes:
+        print(f"  note: {note}")
+    if not geo.identified:
+        print("  --export keeps the config's ball radius and half gap (not identified)")
 
 
 def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
@@ -133,10 +203,19 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         help="bootstrap resamples for the standard errors (default 200)",
     )
     p.add_argument(
+        "--geometry",
+        choices=("none", "radius", "gap"),
+        default=None,
+        help="fit the rolling radius as the ball radius at the config's half gap (radius) "
+        "or as the half gap at its ball radius (gap), with the camera's scale and "
+        "rotation, from the ball's positions; none: skip (default: radius when the logs "
+        "have the ball)",
+    )
+    p.add_argument(
         "--export",
         default=None,
         metavar="FILE",
-        help="write the config with the identified values (a new file)",
+        help="write the config with the identified values, the geometry included (a new file)",
     )
     p.add_argument(
         "--out",
