@@ -365,17 +365,19 @@ def _nearest_phi(contour: _Contour, p: FloatArray, phi0: FloatArray) -> FloatArr
     frame, shape (N, 2)): ``tau(phi) . (p - delta_vec(phi)) = 0``, by Newton from
     ``phi0``."""
     phi = phi0.copy()
+    active = np.arange(len(phi))
     for _ in range(NEWTON_ITER):
-        dv, tau, nrm, kappa, length = contour(phi)
-        rel = p - dv
+        dv, tau, nrm, kappa, length = contour(phi[active])
+        rel = p[active] - dv
         f = np.sum(tau * rel, axis=1)
         d = np.sum(nrm * rel, axis=1)
         fp = -length * (1.0 + kappa * d)
         # Far from the curve (a lost ball) the slope can vanish: step by the arc instead.
         fp = np.where(np.abs(fp) > 0.1 * length, fp, -length)
         step = np.clip(-f / fp, -0.3, 0.3)
-        phi = phi + step
-        if np.max(np.abs(step)) < 1e-12:
+        phi[active] += step
+        active = active[np.abs(step) > 1e-12]
+        if len(active) == 0:
             break
     return phi
 

@@ -1,0 +1,264 @@
+"""The rolling geometry and the camera's pose from the ball-centre positions.
+
+The synthetic recordings here are built from the contour formula of ``DESIGN.md``
+directly (``rho = delta xi + R n``, ``n = (delta xi - delta' e) / L``), not from the
+package's geometry, so the fit is checked against an independent construction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from butterfly_robot.cli.main import main
+from butterfly_robot.config import RobotConfig, load_config, save_config
+from butterfly_robot.identification import GeometrySettings, fit_geometry
+from butterfly_robot.identification.geometry import _ALL, _Contour, _Problem
+from butterfly_robot.logs import RecordedRun
+
+RATE = 1000.0  # control loop (Hz)
+CAMERA = 120.0  # camera (Hz)
+LATENCY = 0.008  # s
+NOISE = 0.5e-3  # m
+A, B = 0.1095, 0.0405  # the default butterfly (m)
+
+
+def _delta(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return A - B * np.cos(2 * phi), 2 * B * np.sin(2 * phi)
+
+
+def _ball_centre(phi: np.ndarray, rolling_radius: float, delta=_delta) -> np.ndarray:
+    """``rho = delta xi + R n`` from the contour formula (shape (N, 2))."""
+    d, d1 = delta(phi)
+    xi = np.column_stack([np.sin(phi), np.cos(phi)])
+    e = np.column_stack([np.cos(phi), -np.sin(phi)])
+    length = np.hypot(d, d1)[:, None]
+    n = (d[:, None] * xi - d1[:, None] * e) / length
+    return d[:, None] * xi + rolling_radius * n
+
+
+def _rot(a: np.ndarray | float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def _recording(
+    rolling_radius: float,
+    scale: float,
+    rotation: float,
+    *,
+    duration: float,
+    rocking: bool = False,
+    seed: int = 1,
+    lost: int = 0,
+) -> RecordedRun:
+    """A log whose camera sees a ball of the given rolling radius through a camera of
+    the given scale and rotation (noise 0.5 mm, latency 8 ms, 120 Hz).
+
+    Rolling: the contact angle turns at 4 rad/s and the frame follows a sine VHC
+    (c = 0.49), so both make full revolutions. Rocking: the frame stands still and the
+    ball rocks +-0.3 rad about the bottom of the waist, decaying. ``lost`` frames far
+    from the ball (a wrong detection) and as many ``x = y = 0`` frames are mixed in.
+    """
+    t = np.arange(round(duration * RATE)) / RATE
+    if rocking:
+
+        def phi_of(tt):
+            return 0.3 * np.sin(2.5 * tt) * np.exp(-tt / 15)
+
+        def theta_of(tt):
+            return np.zeros_like(tt)
+    else:
+
+        def phi_of(tt):
+            return 4.0 * tt
+
+        def theta_of(tt):
+            return phi_of(tt) - 0.49 * np.sin(2 * phi_of(tt))
+
+    # Captures on the loop's clock, so that arrival = capture + latency exactly.
+    tcap = np.round(np.arange(0.0, duration - 2 * LATENCY, 1 / CAMERA) * RATE) / RATE
+    th = theta_of(tcap)
+    rho = _ball_centre(phi_of(tcap), rolling_radius)
+    world = np.einsum("nij,nj->ni", np.moveaxis(_rot(th), -1, 0), rho)
+    cam = scale * world @ _rot(rotation).T
+    rng = np.random.default_rng(seed)
+    cam = cam + rng.normal(0.0, NOISE, cam.shape)
+    if lost:
+        bad = rng.choice(len(cam), 2 * lost, replace=False)
+        cam[bad[:lost]] += rng.uniform(0.03, 0.06, (lost, 2))
+        cam[bad[lost:]] = 0.0
+    arrive = np.round((tcap + LATENCY) * RATE).astype(int)
+    x = np.full(len(t), math.nan)
+    y = np.full(len(t), math.nan)
+    x[arrive], y[arrive] = cam[:, 0], cam[:, 1]
+    return RecordedRun(
+        t=t,
+        theta=theta_of(t),
+        torque=np.zeros_like(t),
+        camera_x=x,
+        camera_y=y,
+        camera_t_capture=np.full(len(t), math.nan),
+        source="synthetic camera",
+    )
+
+
+@pytest.fixture(scope="module")
+def config() -> RobotConfig:
+    cfg = RobotConfig()
+    return replace(cfg, loop={"camera_latency_s": LATENCY, "camera_noise_m": NOISE})
+
+
+#: The plant of the issue: rolling radius +3 %, camera scale +0.5 %, rotation 10 mrad.
+TRUE_R, TRUE_S, TRUE_A = 1.03, 1.005, 0.010
+
+
+@pytest.fixture(scope="module")
+def rolling(config):
+    r0 = config.params.rolling_radius
+    run = _recording(TRUE_R * r0, TRUE_S, TRUE_A, duration=60.0, lost=30)
+    return run, fit_geometry(run, config, GeometrySettings(bootstrap=200))
+
+
+def test_full_revolutions_recover_radius_scale_and_rotation(config, rolling):
+    run, res = rolling
+    r0 = config.params.rolling_radius
+    e = res.estimates
+    assert e["rolling_radius"].value / (TRUE_R * r0) == pytest.approx(1, abs=0.005)
+    assert e["scale"].value == pytest.approx(TRUE_S, abs=0.002)
+    assert e["rotation"].value == pytest.approx(TRUE_A, abs=0.002)
+    for name, truth in (("rolling_radius", TRUE_R * r0), ("scale", TRUE_S), ("rotation", TRUE_A)):
+        assert e[name].identified, e[name].reason
+        # The stated interval holds the truth.
+        assert abs(e[name].value - truth) < 3 * e[name].stderr
+    assert res.identified
+    assert res.confounded == []
+    # The ball radius at the configured half gap: R_b = sqrt(R^2 + r_f^2).
+    r_f = config.params.ball.half_gap
+    assert e["ball_radius"].value == pytest.approx(math.hypot(e["rolling_radius"].value, r_f))
+    # The wrong detections are outliers; the x = y = 0 frames are not frames at all.
+    assert res.frames + res.outliers == run.frames - 30
+    assert 25 <= res.outliers <= 40
+    # The fit explains the positions down to the camera noise.
+    assert res.residual_rms["after"] == pytest.approx(NOISE, rel=0.1)
+    assert res.residual_rms["before"] > 1.5 * NOISE
+
+
+def test_the_half_gap_target_reports_the_same_rolling_radius(config, rolling):
+    run, res = rolling
+    gap = fit_geometry(run, config, GeometrySettings(target="gap"))
+    r = gap.estimates["rolling_radius"].value
+    assert r == pytest.approx(res.estimates["rolling_radius"].value, rel=1e-9)
+    r_b = config.params.ball.radius
+    assert gap.estimates["half_gap"].value == pytest.approx(math.sqrt(r_b**2 - r**2))
+    exported = gap.config(config)
+    assert exported.params.ball.half_gap == gap.estimates["half_gap"].value
+    assert exported.params.ball.radius == r_b
+    assert exported.params.rolling_radius == pytest.approx(r, rel=1e-12)
+
+
+def test_export_writes_the_ball_radius_that_plan_uses(config, rolling, tmp_path, capsys):
+    _, res = rolling
+    path = tmp_path / "exported.toml"
+    save_config(res.config(config), path)
+    cfg = load_config(path)
+    assert cfg.params.ball.radius == res.estimates["ball_radius"].value
+    assert cfg.params.ball.half_gap == config.params.ball.half_gap
+    assert cfg.loop == config.loop
+    # plan on the exported config: a rolling radius 3 % larger moves the saddles of the
+    # default motion (c = 0.49) outwards of the config's 1.1460 rad (DESIGN.md).
+    capsys.readouterr()
+    assert main(["plan", "--config", str(path), "--json"]) in (0, 1)
+    saddles = [
+        e["varphi_rad"]
+        for e in json.loads(capsys.readouterr().out)["equilibria"]
+        if e["kind"] == "saddle"
+    ]
+    assert saddles
+    assert min(abs(s - 1.1460) for s in saddles) > 1e-3
+
+
+def test_geometry_command_reads_the_exported_radius(config, rolling, tmp_path, capsys):
+    _, res = rolling
+    path = tmp_path / "exported.toml"
+    save_config(res.config(config), path)
+    capsys.readouterr()
+    assert main(["geometry", "--config", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    r = math.sqrt(res.estimates["ball_radius"].value ** 2 - config.params.ball.half_gap**2)
+    assert data["rolling_radius_m"] == pytest.approx(r, rel=1e-12)
+    assert data["ball_centre_radius_min_m"] == pytest.approx(A - B + r, rel=1e-9)
+
+
+def test_a_rocking_ball_sees_only_the_distance_not_scale_and_radius(config):
+    r0 = config.params.rolling_radius
+    run = _recording(TRUE_R * r0, TRUE_S, TRUE_A, duration=30.0, rocking=True)
+    res = fit_geometry(run, config, GeometrySettings(bootstrap=200))
+    e = res.estimates
+    assert not e["rolling_radius"].identified
+    assert not e["scale"].identified
+    assert not res.identified
+    pairs = [set(c["parameters"]) for c in res.confounded]
+    assert {"rolling_radius", "scale"} in pairs
+    corr = next(c["correlation"] for c in res.confounded if set(c["parameters"]) == pairs[0])
+    assert abs(corr) > 0.98
+    # Not identified: the export keeps the config.
+    assert res.config(config) is config
+    # What the camera does see: the distance from the axle where the ball rocks, which
+    # the truth gives as s |rho(phi; R_true)| (a rotation does not change a distance).
+    d = res.seen_distance
+    phi = np.array([d["phi_rad"]])
+    truth = TRUE_S * float(np.hypot(*_ball_centre(phi, TRUE_R * r0)[0]))
+    model = float(np.hypot(*_ball_centre(phi, r0)[0]))
+    assert d["model"] == pytest.approx(model, rel=1e-9)
+    assert abs(d["fitted"] - truth) < 3 * d["stderr"] + 1e-5
+    assert d["stderr"] < 0.1e-3
+    # Each alone explains the same outward shift.
+    alt = res.alternatives
+    assert alt["rolling_radius_alone"].value > r0
+    assert alt["scale_alone"].value > 1
+    assert alt["rolling_radius_alone"].value - r0 == pytest.approx(d["difference"], rel=0.2)
+
+
+def test_jacobian_is_the_derivative_of_the_residuals(config):
+    r0 = config.params.rolling_radius
+    run = _recording(TRUE_R * r0, TRUE_S, TRUE_A, duration=2.0, seed=4)
+    ok = np.isfinite(run.camera_x)
+    tc = run.t[ok] - LATENCY
+    theta = np.interp(tc, run.t, run.theta)
+    xy = np.column_stack([run.camera_x[ok], run.camera_y[ok]])
+    nominal = np.array([r0, 1.0, 0.0, 0.0, 0.0])
+    free = list(range(len(_ALL)))
+    phi0 = np.arctan2(xy[:, 0], xy[:, 1]) + theta
+    prob = _Problem(_Contour(config.params.shape), theta, xy, nominal, free, NOISE, phi0)
+    x = np.array([1.01 * r0, 1.003, 0.004, 2e-4, -3e-4])
+    prob.residuals(x)  # converge the nearest angles at x
+    jac = prob.jacobian(x)
+    steps = np.array([1e-7, 1e-7, 1e-7, 1e-7, 1e-7])
+    for k, h in enumerate(steps):
+        xp, xm = x.copy(), x.copy()
+        xp[k] += h
+        xm[k] -= h
+        num = (prob.residuals(xp) - prob.residuals(xm)) / (2 * h)
+        # Second-order terms of the envelope (phi moves with x): about h * curvature.
+        assert np.max(np.abs(num - jac[:, k])) < 1e-5 * max(1.0, np.max(np.abs(jac[:, k])))
+
+
+def test_a_log_without_the_ball_is_refused_with_the_fix(config):
+    run = _recording(config.params.rolling_radius, 1.0, 0.0, duration=1.0)
+    empty = replace(run, camera_x=np.full(len(run.t), np.nan), camera_y=np.zeros(len(run.t)))
+    with pytest.raises(ValueError, match="--geometry none"):
+        fit_geometry(empty, config)
+
+
+def test_settings_name_the_bad_argument():
+    with pytest.raises(ValueError, match="target"):
+        GeometrySettings(target="diameter")
+    with pytest.raises(ValueError, match="camera"):
+        GeometrySettings(camera=("zoom",))
+    with pytest.raises(ValueError, match="nothing to fit"):
+        GeometrySettings(fit_radius=False, camera=())
