@@ -262,3 +262,60 @@ def test_settings_name_the_bad_argument():
         GeometrySettings(camera=("zoom",))
     with pytest.raises(ValueError, match="nothing to fit"):
         GeometrySettings(fit_radius=False, camera=())
+
+
+@pytest.fixture(scope="module")
+def frame_only_log(tmp_path_factory):
+    from butterfly_robot.identification.synthetic import frame_only_run
+    from butterfly_robot.logs import write_csv_log
+
+    path = tmp_path_factory.mktemp("frame_only") / "frame_only.csv"
+    write_csv_log(frame_only_run(1.581e-3, 2e-3, 2e-3, 6e-5, dwell=0.5), path)
+    return path
+
+
+def test_identify_skips_the_geometry_of_a_log_without_the_ball(frame_only_log, capsys):
+    args = ["identify", "--log", str(frame_only_log), "--rows", "frame", "--bootstrap", "0"]
+    capsys.readouterr()
+    assert main([*args, "--json"]) == 0
+    assert "geometry" not in json.loads(capsys.readouterr().out)
+    # Asked for explicitly, it is refused as bad input, with the way out.
+    assert main([*args, "--geometry", "radius"]) == 2
+    assert "--geometry none" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_identify_fits_the_radius_of_a_realistic_rolling_run(tmp_path, capsys):
+    """The realistic loop with a ball 1.3 % larger (rolling radius +3 %): ``identify``
+    reports the ball radius, ``--export`` writes it."""
+    from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.logs import write_csv_log
+    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+
+    cfg = RobotConfig()
+    stab = stabilizer_from_config(cfg, control_rate=1000.0)
+    x0 = on_constraint(stab.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    opts = loop_options(
+        {},
+        realistic=True,
+        duration=6.0,
+        record_measurements=True,
+        mismatch=Mismatch(ball_radius=0.013),
+        seed=3,
+    )
+    run = simulate_closed_loop(stab.robot, stab.controller, x0, opts).measurements
+    log = tmp_path / "run.csv"
+    write_csv_log(replace(run, camera_t_capture=np.full(len(run.t), math.nan)), log)
+    out = tmp_path / "exported.toml"
+    capsys.readouterr()
+    code = main(
+        ["identify", "--log", str(log), "--bootstrap", "50", "--export", str(out), "--json"]
+    )
+    assert code == 0
+    geo = json.loads(capsys.readouterr().out)["geometry"]
+    r_b = geo["estimates"]["ball_radius"]
+    truth = 1.013 * cfg.params.ball.radius
+    assert abs(r_b["value"] - truth) < 3 * r_b["stderr"]
+    assert r_b["identified"]
+    assert load_config(out).params.ball.radius == r_b["value"]
