@@ -648,29 +648,24 @@ def fit_geometry(
         val = float(x[k])
         ref = nominal[_ALL.index(name)]
         bound = RESOLUTION[name] * (r0 if name == "rolling_radius" else 1.0)
+        partners = [
+            _NAMES[free_names[j]]
+            for j in range(len(free_names))
+            if j != k and abs(corr[k, j]) >= CONFOUNDED_CORRELATION
+        ]
         reason = ""
-        if not se[k] <= bound:
+        if partners:
+            reason = (
+                f"confounded with {', '.join(partners)} (correlation beyond "
+                f"{CONFOUNDED_CORRELATION}): only their combination is seen"
+            )
+        elif not se[k] <= bound:
             reason = (
                 f"standard error {se[k]:.3g} {_UNITS[name]} above the resolution "
                 f"{bound:.3g} {_UNITS[name]}"
             )
         elif name in ("rolling_radius", "scale") and not val > 0:
             reason = "not positive"
-        else:
-            partners = [
-                free_names[j]
-                for j in range(len(free_names))
-                if j != k and abs(corr[k, j]) >= CONFOUNDED_CORRELATION
-            ]
-            if partners:
-                reason = (
-                    "confounded with "
-                    + ", ".join(_NAMES[p] for p in partners)
-                    + (
-                        f" (correlation beyond {CONFOUNDED_CORRELATION}): only their combination "
-                        "is seen"
-                    )
-                )
         estimates[name] = GeometryEstimate(
             name, _UNITS[name], float(ref), val, float(se[k]), not reason, reason
         )

@@ -1,0 +1,117 @@
+"""The rolling radius and the camera's pose from the ball-centre positions.
+
+    python examples/geometry_fit.py                 # synthetic: full revolutions, rocking
+    python examples/geometry_fit.py --log FILE --config CONFIG   # a recorded run
+
+The synthetic robot is the config's (default: the package defaults) with a rolling
+radius 3 % larger, seen by a camera whose scale is +0.5 % and rotation 10 mrad
+(noise 0.5 mm, 120 Hz, latency 8 ms). Two recordings of 60 and 30 s: the frame and the
+ball making full revolutions (a sine VHC, c = 0.49), and the ball rocking +-0.3 rad
+about the bottom of the waist of a still frame. docs/identification.md quotes the
+output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from butterfly_robot.config import RobotConfig, load_config
+from butterfly_robot.identification import GeometryResult, GeometrySettings, fit_geometry
+from butterfly_robot.logs import RecordedRun, read_log
+from butterfly_robot.model.geometry import Geometry
+
+TRUTH = {"rolling_radius": 1.03, "scale": 1.005, "rotation": 0.010}
+RATE, CAMERA, LATENCY, NOISE = 1000.0, 120.0, 0.008, 0.5e-3
+
+
+def synthetic(cfg: RobotConfig, *, rocking: bool, duration: float, seed: int = 1) -> RecordedRun:
+    """A log of the camera's view of the true ball (see the module docstring)."""
+    geom = Geometry(cfg.params.shape, TRUTH["rolling_radius"] * cfg.params.rolling_radius)
+    t = np.arange(round(duration * RATE)) / RATE
+    tcap = np.round(np.arange(0.0, duration - 2 * LATENCY, 1 / CAMERA) * RATE) / RATE
+    if rocking:
+        phi = 0.3 * np.sin(2.5 * tcap) * np.exp(-tcap / 15)
+        theta, th = np.zeros_like(t), np.zeros_like(tcap)
+    else:
+        phi = 4.0 * tcap
+        theta = 4.0 * t - 0.49 * np.sin(8.0 * t)
+        th = 4.0 * tcap - 0.49 * np.sin(8.0 * tcap)
+    rho = geom.ball_centre(phi)
+    world = np.column_stack(
+        [
+            np.cos(th) * rho[:, 0] - np.sin(th) * rho[:, 1],
+            np.sin(th) * rho[:, 0] + np.cos(th) * rho[:, 1],
+        ]
+    )
+    a, s = TRUTH["rotation"], TRUTH["scale"]
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    cam = s * world @ rot.T + np.random.default_rng(seed).normal(0.0, NOISE, world.shape)
+    arrive = np.round((tcap + LATENCY) * RATE).astype(int)
+    x, y = np.full(len(t), math.nan), np.full(len(t), math.nan)
+    x[arrive], y[arrive] = cam[:, 0], cam[:, 1]
+    return RecordedRun(
+        t=t,
+        theta=theta,
+        torque=np.zeros_like(t),
+        camera_x=x,
+        camera_y=y,
+        camera_t_capture=np.full(len(t), math.nan),
+    )
+
+
+def show(title: str, res: GeometryResult) -> None:
+    print(f"{title} ({res.frames} frames, {res.outliers} outliers)")
+    for name, e in res.estimates.items():
+        state = "identified" if e.identified else f"not identified: {e.reason}"
+        print(
+            f"  {name:<15} {e.value:.6g} +- {e.stderr:.2g} {e.unit} "
+            f"(config {e.config_value:.6g}; {state})"
+        )
+    for c in res.confounded:
+        print(f"  confounded: {c['note']}")
+    d = res.seen_distance
+    print(
+        f"  distance from the axle at phi = {d['phi_rad']:.3f} rad: model {d['model'] * 1e3:.3f} "
+        f"mm, camera {d['fitted'] * 1e3:.3f} +- {d['stderr'] * 1e3:.3f} mm "
+        f"({d['difference'] * 1e3:+.3f} mm)"
+    )
+    for name, e in res.alternatives.items():
+        rel = e.value / e.config_value - 1
+        print(
+            f"  {name}: {e.value:.6g} +- {e.stderr:.2g} {e.unit} ({rel * 100:+.2f} % of the config)"
+        )
+
+
+def main(log: str | None = None, config: str | None = None, bootstrap: int = 200) -> dict:
+    settings = GeometrySettings(bootstrap=bootstrap)
+    if log is not None:
+        cfg = load_config(config)
+        res = fit_geometry(read_log(log), cfg, settings)
+        show(f"{log} with {config}", res)
+        return {"log": res}
+    cfg = load_config(config)
+    cfg = replace(cfg, loop={**cfg.loop, "camera_latency_s": LATENCY, "camera_noise_m": NOISE})
+    print(
+        f"truth: rolling radius x{TRUTH['rolling_radius']} "
+        f"({TRUTH['rolling_radius'] * cfg.params.rolling_radius:.6g} m), camera scale "
+        f"{TRUTH['scale']}, rotation {TRUTH['rotation']} rad"
+    )
+    out = {}
+    for rocking, duration, title in ((False, 60.0, "full revolutions"), (True, 30.0, "rocking")):
+        res = fit_geometry(synthetic(cfg, rocking=rocking, duration=duration), cfg, settings)
+        show(f"{title}, {duration:g} s", res)
+        out[title] = res
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--log", default=None, help="a recorded run (else the synthetic ones)")
+    ap.add_argument("--config", default=None, help="the robot's config")
+    ap.add_argument("--bootstrap", type=int, default=200, help="block resamples")
+    a = ap.parse_args()
+    main(a.log, a.config, a.bootstrap)
