@@ -2,6 +2,7 @@
 
     python examples/geometry_fit.py                 # synthetic: full revolutions, rocking
     python examples/geometry_fit.py --log FILE --config CONFIG   # a recorded run
+    python examples/geometry_fit.py --offset        # the camera's offset fitted too
 
 The synthetic robot is the config's (default: the package defaults) with a rolling
 radius 3 % larger, seen by a camera whose scale is +0.5 % and rotation 10 mrad
@@ -20,7 +21,12 @@ from dataclasses import replace
 import numpy as np
 
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.identification import GeometryResult, GeometrySettings, fit_geometry
+from butterfly_robot.identification import (
+    CAMERA_PARAMETERS,
+    GeometryResult,
+    GeometrySettings,
+    fit_geometry,
+)
 from butterfly_robot.logs import RecordedRun, read_log
 from butterfly_robot.model.geometry import Geometry
 
@@ -86,8 +92,11 @@ def show(title: str, res: GeometryResult) -> None:
         )
 
 
-def main(log: str | None = None, config: str | None = None, bootstrap: int = 200) -> dict:
-    settings = GeometrySettings(bootstrap=bootstrap)
+def main(
+    log: str | None = None, config: str | None = None, bootstrap: int = 200, offset: bool = False
+) -> dict:
+    camera = CAMERA_PARAMETERS if offset else ("scale", "rotation")
+    settings = GeometrySettings(bootstrap=bootstrap, camera=camera)
     if log is not None:
         cfg = load_config(config)
         res = fit_geometry(read_log(log), cfg, settings)
@@ -113,5 +122,6 @@ if __name__ == "__main__":
     ap.add_argument("--log", default=None, help="a recorded run (else the synthetic ones)")
     ap.add_argument("--config", default=None, help="the robot's config")
     ap.add_argument("--bootstrap", type=int, default=200, help="block resamples")
+    ap.add_argument("--offset", action="store_true", help="fit the camera's offset too")
     a = ap.parse_args()
-    main(a.log, a.config, a.bootstrap)
+    main(a.log, a.config, a.bootstrap, a.offset)

@@ -201,11 +201,10 @@ def test_a_rocking_ball_sees_only_the_distance_not_scale_and_radius(config):
     e = res.estimates
     assert not e["rolling_radius"].identified
     assert not e["scale"].identified
+    assert "confounded with rolling radius" in e["scale"].reason
     assert not res.identified
-    pairs = [set(c["parameters"]) for c in res.confounded]
-    assert {"rolling_radius", "scale"} in pairs
-    corr = next(c["correlation"] for c in res.confounded if set(c["parameters"]) == pairs[0])
-    assert abs(corr) > 0.98
+    pair = next(c for c in res.confounded if set(c["parameters"]) == {"rolling_radius", "scale"})
+    assert abs(pair["correlation"]) > 0.98
     # Not identified: the export keeps the config.
     assert res.config(config) is config
     # What the camera does see: the distance from the axle where the ball rocks, which
@@ -319,3 +318,80 @@ def test_identify_fits_the_radius_of_a_realistic_rolling_run(tmp_path, capsys):
     assert abs(r_b["value"] - truth) < 3 * r_b["stderr"]
     assert r_b["identified"]
     assert load_config(out).params.ball.radius == r_b["value"]
+
+
+def _fourier_delta(coefficients):
+    """``delta = sum_k c_k cos(2 k phi)`` and its derivative (DESIGN.md's contour)."""
+
+    def delta(phi):
+        d = sum(c * np.cos(2 * k * phi) for k, c in enumerate(coefficients))
+        d1 = sum(-2 * k * c * np.sin(2 * k * phi) for k, c in enumerate(coefficients))
+        return d, d1
+
+    return delta
+
+
+def test_real_ball_on_a_still_frame(tmp_path):
+    """The second robot's real recording: the ball rocking on a still frame. What it
+    sees is the ball centre's distance from the axle where the ball rocks: 0.4 to
+    0.8 mm more than the model's (DESIGN.md); whether the rolling radius or the
+    camera's scale makes it, the frames cannot tell, and the fit says so."""
+    import lzma
+    from pathlib import Path
+
+    from butterfly_robot.logs import read_log
+
+    data = Path(__file__).parent / "data" / "robot_logs" / "ball_on_still_frame.txt.xz"
+    text = tmp_path / "ball_on_still_frame.txt"
+    text.write_bytes(lzma.decompress(data.read_bytes()))
+    run = read_log(text)
+    cfg = load_config(Path(__file__).parents[1] / "examples" / "second_robot.toml")
+    res = fit_geometry(run, cfg, GeometrySettings(bootstrap=200))
+    e = res.estimates
+    assert not e["rolling_radius"].identified
+    assert not e["scale"].identified
+    assert not res.identified
+    assert {"rolling_radius", "scale"} in [set(c["parameters"]) for c in res.confounded]
+    # The model's own distance at the reported angle, from the contour formula.
+    d = res.seen_distance
+    coeffs = [0.1148, -0.04023, -0.001535, 0.001152, 0.0008215]
+    r_roll = math.sqrt(16.6e-3**2 - 13.5e-3**2)
+    model = float(
+        np.hypot(*_ball_centre(np.array([d["phi_rad"]]), r_roll, _fourier_delta(coeffs))[0])
+    )
+    assert d["model"] == pytest.approx(model, rel=1e-9)
+    # The ball rocks about the bottom of the waist (|phi| < 0.2 rad).
+    assert abs(d["phi_rad"]) < 0.2
+    assert 0.4e-3 <= d["fitted"] - model <= 0.8e-3
+    assert d["stderr"] < 0.1e-3
+    # Either alone: a larger rolling radius, or a camera reading long, with an interval.
+    alt = res.alternatives
+    assert alt["rolling_radius_alone"].value > r_roll + 0.3e-3
+    assert alt["scale_alone"].value > 1.004
+    for a in alt.values():
+        assert 0 < a.stderr < 0.01 * a.value
+    # The camera sees the ball to a tenth of a millimetre.
+    assert res.residual_rms["after"] < 0.2e-3
+
+
+def test_with_the_offset_free_the_fit_names_what_it_cannot_separate(config, rolling):
+    """Rolling: the ball stays within c = 0.49 rad of the top of the world, so an
+    offset along the world's y moves it as the rolling radius does. Rocking: the
+    radius, the scale and that offset together, and the rotation with the offset
+    along x (a rotation about the axle moves a ball at the top sideways)."""
+    from butterfly_robot.identification import CAMERA_PARAMETERS
+
+    settings = GeometrySettings(camera=CAMERA_PARAMETERS)
+    run, _ = rolling
+    res = fit_geometry(run, config, settings)
+    groups = [set(c["parameters"]) for c in res.confounded]
+    assert {"rolling_radius", "offset_y"} in groups
+    assert not res.identified
+    assert res.estimates["scale"].identified and res.estimates["offset_x"].identified
+    r0 = config.params.rolling_radius
+    rock = _recording(TRUE_R * r0, TRUE_S, TRUE_A, duration=30.0, rocking=True)
+    res = fit_geometry(rock, config, settings)
+    groups = [set(c["parameters"]) for c in res.confounded]
+    assert {"rolling_radius", "scale", "offset_y"} in groups
+    assert {"rotation", "offset_x"} in groups
+    assert not any(e.identified for e in res.estimates.values())

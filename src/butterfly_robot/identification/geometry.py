@@ -37,7 +37,8 @@ sigma), and, when asked, a moving-block bootstrap over the frames (whole seconds
 camera frames resampled, so that the errors' correlation in time is kept); the larger
 of the two is the standard error. A parameter counts as identified when its standard
 error is below its resolution (:data:`RESOLUTION`) and its value is physical. Pairs
-whose estimates correlate beyond :data:`CONFOUNDED_CORRELATION` are reported as
+whose estimates correlate beyond :data:`CONFOUNDED_CORRELATION` (and, for more than
+two, the parameters of a small eigenvalue of the correlation matrix) are reported as
 confounded, with what the data do see: the distance of the ball centre from the
 camera's origin at the median position (``seen_distance``), and each of the pair fitted
 alone with the others exact (``alternatives``).
@@ -111,6 +112,9 @@ RESOLUTION = {
 }
 #: Estimates correlated beyond this (in absolute value) are reported as confounded.
 CONFOUNDED_CORRELATION = 0.98
+#: A parameter belongs to a confounded combination when its component in the
+#: combination's eigenvector is at least this fraction of the largest.
+GROUP_WEIGHT = 0.2
 #: Residuals beyond this many robust sigmas are outliers (lost ball, bad detection).
 OUTLIER_SIGMAS = 5.0
 #: Fewest usable camera frames for a fit.
@@ -253,8 +257,10 @@ class GeometryResult:
         Correlation of the fitted parameters (order ``free``).
     free : tuple of str
     confounded : list of dict
-        Pairs correlated beyond :data:`CONFOUNDED_CORRELATION`: ``parameters``,
-        ``correlation`` and a sentence.
+        Combinations the frames see while they do not see their parts (small
+        eigenvalues of the correlation; a pair correlated beyond
+        :data:`CONFOUNDED_CORRELATION`): ``parameters``, ``weights`` (the
+        eigenvector), ``eigenvalue``, ``correlation`` (for a pair) and a sentence.
     seen_distance : dict
         The ball centre's distance from the camera's origin at the frames' median
         contact angle ``phi`` (rad): ``model`` (the config's geometry, exact camera),
@@ -549,6 +555,46 @@ def _bootstrap_std(
     return np.asarray(np.std(out, axis=0, ddof=1), dtype=float)
 
 
+def _confounded(corr: FloatArray, names: Sequence[str]) -> list[dict[str, Any]]:
+    """The combinations the frames see while they do not see their parts.
+
+    A small eigenvalue ``lambda`` of the correlation matrix is a combination of the
+    standardized parameters known far better than each of them: for two parameters
+    of correlation ``c`` it is ``1 - |c|``. Each eigenvalue below
+    ``1 - CONFOUNDED_CORRELATION`` is reported with the parameters that carry its
+    eigenvector (components above :data:`GROUP_WEIGHT`).
+    """
+    out: list[dict[str, Any]] = []
+    if len(names) < 2:
+        return out
+    lam, vec = np.linalg.eigh(corr)
+    for k in np.argsort(lam):
+        if lam[k] >= 1 - CONFOUNDED_CORRELATION:
+            break
+        v = vec[:, k] / np.max(np.abs(vec[:, k]))
+        members = [i for i in range(len(names)) if abs(v[i]) >= GROUP_WEIGHT]
+        params = [names[i] for i in members]
+        label = ", ".join(_NAMES[p] for p in params)
+        entry: dict[str, Any] = {
+            "parameters": params,
+            "weights": [float(v[i]) for i in members],
+            "eigenvalue": float(lam[k]),
+            "correlation": float(corr[members[0], members[1]]) if len(members) == 2 else None,
+        }
+        if len(members) == 2:
+            entry["note"] = (
+                f"{label.replace(', ', ' and ')}: correlation {corr[members[0], members[1]]:.3f}; "
+                "the frames see only a combination of them"
+            )
+        else:
+            entry["note"] = (
+                f"{label}: the frames see only a combination of them (eigenvalue "
+                f"{lam[k]:.2g} of their correlation)"
+            )
+        out.append(entry)
+    return out
+
+
 def _config_ball(cfg: Any) -> tuple[float, float]:
     b = cfg.params.ball
     return float(b.radius), float(b.half_gap)
@@ -643,22 +689,19 @@ def fit_geometry(
     dsd = np.sqrt(np.diag(corr_cov))
     corr = corr_cov / np.outer(dsd, dsd)
 
+    confounded = _confounded(corr, free_names)
     estimates: dict[str, GeometryEstimate] = {}
     for k, name in enumerate(free_names):
         val = float(x[k])
         ref = nominal[_ALL.index(name)]
         bound = RESOLUTION[name] * (r0 if name == "rolling_radius" else 1.0)
-        partners = [
-            _NAMES[free_names[j]]
-            for j in range(len(free_names))
-            if j != k and abs(corr[k, j]) >= CONFOUNDED_CORRELATION
-        ]
+        partners = sorted(
+            {_NAMES[p] for g in confounded if name in g["parameters"] for p in g["parameters"]}
+            - {_NAMES[name]}
+        )
         reason = ""
         if partners:
-            reason = (
-                f"confounded with {', '.join(partners)} (correlation beyond "
-                f"{CONFOUNDED_CORRELATION}): only their combination is seen"
-            )
+            reason = f"confounded with {', '.join(partners)}: only a combination is seen"
         elif not se[k] <= bound:
             reason = (
                 f"standard error {se[k]:.3g} {_UNITS[name]} above the resolution "
@@ -692,21 +735,6 @@ def fit_geometry(
             )
             if not ok:
                 estimates["rolling_radius"] = replace(e, identified=False, reason=reason)
-
-    confounded: list[dict[str, Any]] = []
-    for i in range(len(free_names)):
-        for j in range(i + 1, len(free_names)):
-            cij = float(corr[i, j])
-            if abs(cij) >= CONFOUNDED_CORRELATION:
-                a_, b_ = _NAMES[free_names[i]], _NAMES[free_names[j]]
-                confounded.append(
-                    {
-                        "parameters": [free_names[i], free_names[j]],
-                        "correlation": cij,
-                        "note": f"{a_} and {b_}: correlation {cij:.3f}; the frames see "
-                        "only a combination of them",
-                    }
-                )
 
     # What the data see: the ball centre's distance from the camera's origin at the
     # median contact angle (at the median frame angle).
