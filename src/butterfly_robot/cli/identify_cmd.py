@@ -16,7 +16,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from butterfly_robot.config import load_config, save_config
     from butterfly_robot.identification import PARAMETERS, IdentifySettings, identify
     from butterfly_robot.io import check_new_file, prepare_output_dir, write_folder
-    from butterfly_robot.logs import read_log
+    from butterfly_robot.logs import describe_log, read_log
     from butterfly_robot.simulation.closed_loop import loop_options
 
     cfg = load_config(args.config)
@@ -81,11 +81,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     )
     print(f"samples used: {res.used} intervals; dropped: {res.dropped}")
     for log in res.logs:
-        if log["malformed_lines"]:
-            print(
-                f"{log['source']}: {log['malformed_lines']} malformed lines skipped "
-                f"(first: {log['malformed_line_numbers'][:5]})"
-            )
+        for line in describe_log(log):  # runs left out, lines skipped, times re-timed
+            print(line)
     if args.out:
         print(f"wrote {args.out}/identify.json, identify.png")
     if args.export:

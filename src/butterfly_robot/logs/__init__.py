@@ -14,15 +14,32 @@ Two formats (``docs/logs.md``):
   ``phi``, ``dtheta``, ``dphi`` (the loop's own estimates) are kept if present. ``x``,
   ``y`` hold the last camera frame: a new frame is a line where they change. Lines
   of other kinds (no ``t=``) are skipped and counted; data lines that do not parse
-  are counted as malformed, with their numbers, never silently dropped.
+  are counted as malformed, with their numbers, never silently dropped. Terminal
+  captures are read as they are (``capture``): ANSI escape sequences and carriage
+  returns are removed, prompts, build output and messages skipped and counted by
+  kind, and a file holding several recordings (the loop restarted) gives the longest
+  (or the one asked for) with the others listed.
+
+Times printed with few digits that repeat or step back within their rounding are
+re-timed inside it (``timing``); compressed logs (``.xz``, ``.gz``, ``.bz2``) are read
+directly. ``python -m butterfly_robot.logs FILE...`` prints what the reader made of
+each file.
 """
 
 from butterfly_robot.logs.formats import (
     LogError,
     RecordedRun,
+    describe_log,
     read_log,
     write_csv_log,
     write_kv_log,
 )
 
-__all__ = ["LogError", "RecordedRun", "read_log", "write_csv_log", "write_kv_log"]
+__all__ = [
+    "LogError",
+    "RecordedRun",
+    "describe_log",
+    "read_log",
+    "write_csv_log",
+    "write_kv_log",
+]
