@@ -70,7 +70,14 @@ def synthetic(cfg: RobotConfig, *, rocking: bool, duration: float, seed: int = 1
 
 
 def show(title: str, res: GeometryResult) -> None:
-    print(f"{title} ({res.frames} frames, {res.outliers} outliers)")
+    rms = res.residual_rms
+    print(
+        f"{title} ({res.frames} frames, {res.outliers} outliers; residual rms "
+        f"{rms['before'] * 1e3:.3f} mm with the config, {rms['after'] * 1e3:.3f} mm fitted)"
+    )
+    if {"rolling_radius", "scale"} <= set(res.free):
+        i, j = res.free.index("rolling_radius"), res.free.index("scale")
+        print(f"  correlation of rolling radius and scale: {res.correlation[i, j]:.3f}")
     for name, e in res.estimates.items():
         state = "identified" if e.identified else f"not identified: {e.reason}"
         print(
@@ -113,6 +120,10 @@ def main(
     for rocking, duration, title in ((False, 60.0, "full revolutions"), (True, 30.0, "rocking")):
         res = fit_geometry(synthetic(cfg, rocking=rocking, duration=duration), cfg, settings)
         show(f"{title}, {duration:g} s", res)
+        d = res.seen_distance
+        true = Geometry(cfg.params.shape, TRUTH["rolling_radius"] * cfg.params.rolling_radius)
+        truth = TRUTH["scale"] * float(np.hypot(*true.ball_centre(d["phi_rad"])))
+        print(f"  the truth at that angle: {(truth - d['model']) * 1e3:+.3f} mm")
         out[title] = res
     return out
 

@@ -133,8 +133,10 @@ def _exported(config: Any, geo: Any) -> Any:
 
 
 def _print_geometry(geo: Any) -> None:
+    rms = geo.residual_rms
     print(
-        f"geometry ({geo.frames} camera frames, {geo.outliers} outliers; "
+        f"geometry ({geo.frames} camera frames, {geo.outliers} outliers; residual rms "
+        f"{rms['before'] * 1e3:.3f} -> {rms['after'] * 1e3:.3f} mm; "
         "camera = scale Rot(rotation) world + offset):"
     )
     for name, e in geo.estimates.items():
