@@ -111,7 +111,9 @@ def _fit_geometry(args: argparse.Namespace, cfg: Any, runs: list[Any], res: Any)
         return None
     latency = None
     est = res.estimates.get("camera_latency")
-    if est is not None and est.free and est.identifiable and est.value is not None:
+    # The identified latency, when identify found it (the rotation absorbs a latency error).
+    identified = getattr(est, "identifiable", getattr(est, "identified", False))
+    if est is not None and est.free and identified and est.value is not None:
         latency = float(est.value)
     settings = GeometrySettings(
         target=choice or "radius", latency=latency, bootstrap=args.bootstrap
