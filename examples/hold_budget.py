@@ -27,8 +27,9 @@ import numpy as np
 
 from butterfly_robot.config import RobotConfig, load_config
 from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import Mismatch, loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 from butterfly_robot.simulation.verdict import judge
 

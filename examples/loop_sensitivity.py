@@ -14,8 +14,9 @@ import numpy as np
 
 from butterfly_robot.config import load_config
 from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 

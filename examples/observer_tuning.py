@@ -16,13 +16,9 @@ import numpy as np
 
 from butterfly_robot import load_config
 from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import SIGMA_ACC, LoopOptions, Mismatch
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import (
-    SIGMA_ACC,
-    LoopOptions,
-    Mismatch,
-    simulate_closed_loop,
-)
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 DURATION_S = 6.0
 

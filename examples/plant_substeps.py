@@ -27,16 +27,10 @@ from butterfly_robot.compiled import compile_function
 from butterfly_robot.config import load_config
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.control.observer import rk3_step_function, rk4_step_function
+from butterfly_robot.loop import SIGMA_ACC, SIGMA_ACC_CALIBRATED, Mismatch, loop_options
 from butterfly_robot.simulation import on_constraint
 from butterfly_robot.simulation._plant import plant_functions
-from butterfly_robot.simulation.closed_loop import (
-    FRICTION_SMOOTHING,
-    SIGMA_ACC,
-    SIGMA_ACC_CALIBRATED,
-    Mismatch,
-    loop_options,
-    simulate_closed_loop,
-)
+from butterfly_robot.simulation.closed_loop import FRICTION_SMOOTHING, simulate_closed_loop
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 SUBSTEPS = (1, 2, 4)

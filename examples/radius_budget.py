@@ -57,8 +57,9 @@ def _nominal(cfg_json: str) -> Any:
 def one_run(cfg_json: str, case: str, draws: list[float], seed: int) -> tuple[str, ...]:
     """The verdict(s) of one run of ``case``."""
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import Mismatch, loop_options
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.verdict import judge
 
     cfg = RobotConfig.from_dict(json.loads(cfg_json))

@@ -27,7 +27,7 @@ from collections import Counter
 from pathlib import Path
 
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.closed_loop import RADIUS_STD
+from butterfly_robot.loop import RADIUS_STD
 from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
 HERE = Path(__file__).parent

@@ -20,8 +20,9 @@ import numpy as np
 from butterfly_robot import RobotConfig, load_config
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.control.return_map import return_map_jacobian
+from butterfly_robot.loop import LoopOptions, Mismatch
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 ROBUST = Path(__file__).with_name("robust_orbit.toml")
 

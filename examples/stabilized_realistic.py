@@ -14,9 +14,10 @@ from pathlib import Path
 
 from butterfly_robot import load_config
 from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import LoopOptions
 from butterfly_robot.report import write_animation
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import LoopOptions, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 
 def main(fast: bool = False, out: Path | None = None) -> dict[str, object]:

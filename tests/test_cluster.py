@@ -157,7 +157,8 @@ def test_a_worker_without_a_compiler_gives_the_same_numbers():
     import dataclasses
 
     from butterfly_robot.control import stabilizer_from_config
-    from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+    from butterfly_robot.loop import loop_options
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.simulator import on_constraint
 
     cfg = RobotConfig()

@@ -109,11 +109,8 @@ def test_realistic_loop_compiled_end_to_end_is_bit_identical():
     virtual machine or compiled functions tick by tick: with and without a mismatched
     plant, with asymmetric friction and the measurements recorded, and on a run that
     ends in a slip. One library serves every plant."""
-    from butterfly_robot.simulation.closed_loop import (
-        Mismatch,
-        _simulate_closed_loop,
-        loop_options,
-    )
+    from butterfly_robot.loop import Mismatch, loop_options
+    from butterfly_robot.simulation.closed_loop import _simulate_closed_loop
 
     stab = stabilizer_from_config(RobotConfig())
     x0 = on_constraint(stab.reduced, 0.0, 4.3)

@@ -122,6 +122,6 @@ def test_numpy_scalars_are_numbers():
 def test_config_error_is_value_error_and_names_no_internal_field():
     assert issubclass(ConfigError, ValueError)
     with pytest.raises(ValueError, match=r"`loop.camera_rate_hz`, --camera-rate"):
-        from butterfly_robot.simulation.closed_loop import loop_options
+        from butterfly_robot.loop import loop_options
 
         loop_options({"camera_rate_hz": -5.0})

@@ -26,8 +26,9 @@ from butterfly_robot.deploy import (
     export_controller,
     sources_from_config,
 )
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 

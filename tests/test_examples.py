@@ -62,7 +62,8 @@ def test_plant_substeps_orders_and_the_chosen_counts_are_small(capsys):
     if every period of a 20 s run erred the same way; the observer's step errs, as an
     acceleration, less than a tenth of the uncertainty its calibrated filter assumes."""
     from butterfly_robot.control.observer import FILTER_SUBSTEPS
-    from butterfly_robot.simulation.closed_loop import PLANT_SUBSTEPS, SIGMA_ACC_CALIBRATED
+    from butterfly_robot.loop import SIGMA_ACC_CALIBRATED
+    from butterfly_robot.simulation.closed_loop import PLANT_SUBSTEPS
 
     err = load("plant_substeps").main(duration=5.0, every=50)
     for errs, ratio in ((err["plant"], 8), (err["observer"], 4)):

@@ -19,12 +19,9 @@ from butterfly_robot.config import load_config
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.control.friction import torque_window
 from butterfly_robot.errors import ConfigError
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import (
-    _simulate_closed_loop,
-    loop_options,
-    simulate_closed_loop,
-)
+from butterfly_robot.simulation.closed_loop import _simulate_closed_loop, simulate_closed_loop
 
 CONFIG = Path(__file__).resolve().parents[1] / "examples" / "recommended_defaults.toml"
 MU = 0.5

@@ -11,8 +11,9 @@ import pytest
 from butterfly_robot.config import load_config
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.logs import LogError, read_log, write_csv_log, write_kv_log
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "recommended_defaults.toml"

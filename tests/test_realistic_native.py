@@ -11,8 +11,9 @@ import pytest
 from butterfly_robot import RobotConfig
 from butterfly_robot.compiled import compiler
 from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import _simulate_closed_loop, loop_options
+from butterfly_robot.simulation.closed_loop import _simulate_closed_loop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 

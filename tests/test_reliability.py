@@ -481,8 +481,9 @@ def test_the_realistic_loop_honours_no_contact_check():
     """--no-contact-check reaches the sampled loop: a run that loses contact goes on."""
     from butterfly_robot.config import load_config
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import LoopOptions
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import LoopOptions, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
     stab = stabilizer_from_config(load_config(None))
     x0 = on_constraint(stab.reduced, 0.0, 4.3)

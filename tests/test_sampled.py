@@ -84,8 +84,9 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
     from pathlib import Path
 
     from butterfly_robot import load_config
+    from butterfly_robot.loop import LoopOptions, Mismatch
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     st = stabilizer_from_config(cfg, control_rate=1000.0)
@@ -107,7 +108,7 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
 
 
 def test_offset_free_needs_the_observer() -> None:
-    from butterfly_robot.simulation.closed_loop import LoopOptions
+    from butterfly_robot.loop import LoopOptions
 
     with pytest.raises(ValueError, match="needs the observer"):
         LoopOptions(disturbance_sigma=0.05)

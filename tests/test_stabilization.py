@@ -19,8 +19,9 @@ from butterfly_robot.control import (
     rk4_step_function,
     solve_periodic_riccati,
 )
+from butterfly_robot.loop import LoopOptions, Mismatch
 from butterfly_robot.simulation import SimulationOptions, on_constraint, simulate
-from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -209,7 +210,7 @@ def test_robustness_study():
 
 def test_config_loop_and_control_tables(tmp_path):
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     p = tmp_path / "c.toml"
     p.write_text(

@@ -55,7 +55,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "control": ("q", "r", "friction_limit", "i_saturation"),
     "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
     "hardware": ("torque_limit_Nm", "friction_coefficient", "friction_margin", "speed_limit_rad_s"),
-    # Each key switches one imperfection of the realistic loop on (see simulation.closed_loop).
+    # Each key switches one imperfection of the realistic loop on (see butterfly_robot.loop).
     "loop": (
         "control_rate_hz",
         "camera_rate_hz",

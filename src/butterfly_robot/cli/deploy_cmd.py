@@ -54,7 +54,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from butterfly_robot.deploy.replay import replay
     from butterfly_robot.io import prepare_output_dir, write_folder
     from butterfly_robot.logs import read_log
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     cfg = load_config(args.config)
     if args.out:

@@ -17,7 +17,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from butterfly_robot.identification import PARAMETERS, IdentifySettings, identify
     from butterfly_robot.io import check_new_file, prepare_output_dir, write_folder
     from butterfly_robot.logs import read_log
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     cfg = load_config(args.config)
     if args.export:

@@ -34,7 +34,7 @@ _LOOP_FLAGS = {
 
 
 def _loop_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    from butterfly_robot.simulation.closed_loop import Mismatch
+    from butterfly_robot.loop import Mismatch
 
     kw = {field: getattr(args, flag) for flag, field in _LOOP_FLAGS.items()}
     if args.mismatch is not None:
@@ -92,7 +92,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         prepare_output_dir(Path(args.out), force=args.force)
     progress = Progress() if (not args.json or args.progress) else None
     overrides = _loop_overrides(args)
-    from butterfly_robot.simulation.closed_loop import TUNING_KEYS
+    from butterfly_robot.loop import TUNING_KEYS
 
     parts = set(cfg.loop) - set(TUNING_KEYS)
     sampled = args.realistic or bool(overrides) or bool(parts) or args.exported is not None
@@ -102,7 +102,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
     opts = None
     if sampled:
-        from butterfly_robot.simulation.closed_loop import loop_options
+        from butterfly_robot.loop import loop_options
 
         # The sampled loop steps RK4 at the control rate and clamps the torque: the ideal
         # loop's tolerance and end-the-run limit do not exist there.

@@ -52,7 +52,7 @@ def export_settings(config: RobotConfig, **overrides: Any) -> ExportSettings:
     """:class:`ExportSettings` for ``config``: its ``[loop]`` control rate (1 kHz by
     default) and its ``[hardware]`` torque limit, then ``overrides`` (``None`` values
     are ignored)."""
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     kw: dict[str, Any] = {
         "control_rate": loop_options(config.loop, realistic=True).control_rate,
@@ -76,8 +76,8 @@ def sources_from_config(
     ``[hardware] torque_limit_Nm``. ``stabilizer``: the design for ``config`` at
     ``settings.control_rate`` if already built (it is not checked)."""
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import loop_options
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import loop_options
 
     opts = loop_options(config.loop, realistic=True)
     if settings is None:

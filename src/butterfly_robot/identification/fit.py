@@ -615,8 +615,8 @@ def identify(
         ``"frame"`` (the actuated row, against the torque) and/or ``"ball"`` (the
         unactuated row).
     """
+    from butterfly_robot.loop import loop_options
     from butterfly_robot.model.robot import Robot
-    from butterfly_robot.simulation.closed_loop import loop_options
 
     s = settings or IdentifySettings()
     say = progress or (lambda _: None)

@@ -86,9 +86,10 @@ def measure_targets(
     (minutes)."""
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import loop_options
     from butterfly_robot.planning import plan
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)

@@ -13,9 +13,9 @@ Its controller keeps the torque within the same friction allowance on its model
 (``[control] friction_limit``, :mod:`butterfly_robot.control.friction`), and its
 observer trusts the model as the design does, within a few per cent
 (``[loop] observer_sigma_acc`` =
-:data:`~butterfly_robot.simulation.closed_loop.SIGMA_ACC_RADIUS`) and estimates the
+:data:`~butterfly_robot.loop.SIGMA_ACC_RADIUS`) and estimates the
 ball radius (``[loop] observer_radius_std`` =
-:data:`~butterfly_robot.simulation.closed_loop.RADIUS_STD`), unless the config sets its
+:data:`~butterfly_robot.loop.RADIUS_STD`), unless the config sets its
 own; with the package's default weights it weights I more (:data:`RECOMMENDED_Q`), and
 its feedback on a ball too fast is bounded (:data:`RECOMMENDED_I_SATURATION`).
 ``reproduce`` runs it and then stabilizes, simulates and Monte-Carlos the result.
@@ -168,7 +168,7 @@ def recommend_motion(
             # jerk that throws the ball (docs/stabilization.md, "A ball launched too
             # fast").
             control = replace(control, i_saturation=RECOMMENDED_I_SATURATION)
-        from butterfly_robot.simulation.closed_loop import RADIUS_STD, SIGMA_ACC_RADIUS
+        from butterfly_robot.loop import RADIUS_STD, SIGMA_ACC_RADIUS
 
         # The design assumes the model within +-5 % (a calibrated one), and the observer
         # estimates the ball radius, the error the disturbance torque cannot absorb: it

@@ -28,6 +28,7 @@ from butterfly_robot._background import Background
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot.config import RobotConfig
 from butterfly_robot.control import Stabilizer, stabilizer_from_config
+from butterfly_robot.loop import loop_options
 from butterfly_robot.model import (
     Butterfly,
     Circle,
@@ -62,7 +63,7 @@ from butterfly_robot.simulation import (
     on_constraint,
     simulate,
 )
-from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 from butterfly_robot.simulation.robustness import RobustnessResult, RobustnessSpec, run_robustness
 from butterfly_robot.simulation.verdict import judge, with_verdict
 

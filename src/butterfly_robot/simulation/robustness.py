@@ -204,7 +204,8 @@ def _one_run(
     config_json: str, spec_dict: dict[str, Any], index: int, draws: list[float], seed: int
 ) -> RobustnessRun:
     from butterfly_robot.config import RobotConfig
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+    from butterfly_robot.loop import Mismatch, loop_options
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.simulator import SimulationOptions, on_constraint, simulate
 
     spec = RobustnessSpec(**spec_dict)
