@@ -77,7 +77,7 @@ def sources_from_config(
     ``settings.control_rate`` if already built (it is not checked)."""
     from butterfly_robot.control import stabilizer_from_config
     from butterfly_robot.loop import loop_options
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
 
     opts = loop_options(config.loop, realistic=True)
     if settings is None:

@@ -30,7 +30,7 @@ def bench_exported_step(
     from butterfly_robot.deploy import ExportedController, sources_from_config
     from butterfly_robot.deploy.library import STRICT
     from butterfly_robot.loop import loop_options
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
     cc = compiler()

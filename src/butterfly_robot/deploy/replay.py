@@ -183,7 +183,7 @@ def replay(
     from butterfly_robot.deploy import ExportedController, export_settings, sources_from_config
     from butterfly_robot.deploy.runtime import PythonController
     from butterfly_robot.loop import loop_options
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
 
     opts = loop_options(config.loop, realistic=True)
     latency = opts.camera_latency if camera_latency is None else float(camera_latency)

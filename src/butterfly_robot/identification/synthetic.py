@@ -140,7 +140,7 @@ def synthetic_log_set(
 
     from butterfly_robot.control import stabilizer_from_config
     from butterfly_robot.loop import Mismatch, loop_options
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
     tr = truth or SyntheticTruth()

@@ -49,7 +49,7 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def _stabilized_setup() -> tuple[Any, FloatArray]:
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
 
     stab = _default_stabilizer()
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
@@ -105,7 +105,8 @@ def run_bench(
     from butterfly_robot import Robot, SineVHC
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.planning import ReducedDynamics
-    from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+    from butterfly_robot.planning.reduced import on_constraint
+    from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
     from butterfly_robot.simulation._native import native_simulator
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
@@ -246,7 +247,8 @@ import time
 t0 = time.perf_counter()
 from butterfly_robot import Robot, SineVHC
 from butterfly_robot.planning import ReducedDynamics
-from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+from butterfly_robot.planning.reduced import on_constraint
+from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
 t1 = time.perf_counter()
 robot = Robot()
 rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))

@@ -88,7 +88,7 @@ def measure_targets(
     from butterfly_robot.control import stabilizer_from_config
     from butterfly_robot.loop import loop_options
     from butterfly_robot.planning import plan
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 

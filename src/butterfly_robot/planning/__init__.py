@@ -23,7 +23,7 @@ if TYPE_CHECKING:
         phase_portrait,
     )
     from butterfly_robot.planning.plan import Plan, plan
-    from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
+    from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics, on_constraint
     from butterfly_robot.planning.vhc import (
         VHC,
         AtanVHC,
@@ -57,6 +57,7 @@ _LAZY = {
     "find_equilibria": "feasibility",
     "minimal_launch_speed": "feasibility",
     "nominal_orbit": "orbit",
+    "on_constraint": "reduced",
     "phase_portrait": "orbit",
     "plan": "plan",
     "sine_admissible_interval": "feasibility",
@@ -91,6 +92,7 @@ __all__ = [
     "find_equilibria",
     "minimal_launch_speed",
     "nominal_orbit",
+    "on_constraint",
     "phase_portrait",
     "plan",
     "sine_admissible_interval",

@@ -41,7 +41,7 @@ from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.vhc import VHC, CustomVHC, check_one_directional
 
-__all__ = ["IntegralOfMotion", "ReducedDynamics"]
+__all__ = ["IntegralOfMotion", "ReducedDynamics", "on_constraint"]
 
 FloatArray = NDArray[np.float64]
 
@@ -237,6 +237,12 @@ class ReducedDynamics:
             hit = _integrate_period(self, key)
             self.quadrature_cache[key] = hit
         return hit
+
+
+def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) -> FloatArray:
+    """Public state on the VHC: ``(Theta, varphi, Theta' varphi_dot, varphi_dot)``."""
+    c = reduced.coefficients(np.array(varphi))
+    return np.array([float(c["Theta"]), varphi, float(c["Theta_prime"]) * varphi_dot, varphi_dot])
 
 
 class _StackedDop853:

@@ -205,8 +205,9 @@ def _one_run(
 ) -> RobustnessRun:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.loop import Mismatch, loop_options
+    from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation.closed_loop import simulate_closed_loop
-    from butterfly_robot.simulation.simulator import SimulationOptions, on_constraint, simulate
+    from butterfly_robot.simulation.simulator import SimulationOptions, simulate
 
     spec = RobustnessSpec(**spec_dict)
     cfg = RobotConfig.from_dict(json.loads(config_json))

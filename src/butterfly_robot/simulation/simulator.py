@@ -32,10 +32,12 @@ from butterfly_robot._version import __version__
 from butterfly_robot.compiled import fall_back_to_interpreted, use_compiled
 from butterfly_robot.errors import CompilerError, ConvergenceError
 from butterfly_robot.model.robot import Robot
-from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
+from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics, on_constraint
 from butterfly_robot.simulation.controllers import Controller, compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 
+# on_constraint lives in planning.reduced (the state on a VHC); the simulation room, where
+# the package first exposed it, keeps the name.
 __all__ = ["SimulationOptions", "on_constraint", "simulate", "simulate_reduced"]
 
 FloatArray = NDArray[np.float64]
@@ -130,12 +132,6 @@ class SimulationOptions:
 
 class _NonFinite(Exception):
     pass
-
-
-def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) -> FloatArray:
-    """Public state on the VHC: ``(Theta, varphi, Theta' varphi_dot, varphi_dot)``."""
-    c = reduced.coefficients(np.array(varphi))
-    return np.array([float(c["Theta"]), varphi, float(c["Theta_prime"]) * varphi_dot, varphi_dot])
 
 
 class _Model:
