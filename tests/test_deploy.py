@@ -322,7 +322,7 @@ def test_the_exported_makefile_builds(setup, tmp_path):
 
 @pytest.mark.slow
 def test_bench_times_the_exported_step():
-    from butterfly_robot.deploy.bench import bench_exported_step
+    from butterfly_robot.perf.exported_step import bench_exported_step
 
     res = bench_exported_step(load_config(CONFIG), steps=20_000, seconds=0.5)
     assert res["steps"] == 20_000

@@ -96,7 +96,7 @@ def run_bench(
         Also run the reference's 30-s stabilized simulation (once; it takes minutes).
     exported_steps : int
         Steps of the exported C controller to time (0: skip;
-        :func:`butterfly_robot.deploy.bench.bench_exported_step`).
+        :func:`butterfly_robot.perf.exported_step.bench_exported_step`).
     targets, heavy_targets : bool
         Measure the second performance issue's targets
         (:func:`butterfly_robot.perf.targets.measure_targets`); ``heavy_targets`` adds
@@ -229,7 +229,7 @@ def run_bench(
     }
     if exported_steps > 0:
         from butterfly_robot.config import load_config
-        from butterfly_robot.deploy.bench import bench_exported_step
+        from butterfly_robot.perf.exported_step import bench_exported_step
 
         say(f"exported C controller: {exported_steps} steps")
         result["exported_step"] = bench_exported_step(load_config(None), steps=exported_steps)

@@ -1,4 +1,5 @@
-"""Benchmark of the exported controller's step (``butterfly-robot bench``)."""
+"""Benchmark of the exported controller's step (``butterfly-robot bench``), on the inputs of
+a run of software in the loop."""
 
 from __future__ import annotations
 
