@@ -30,8 +30,8 @@ from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.loop import Mismatch, loop_options
 from butterfly_robot.simulation import on_constraint
 from butterfly_robot.simulation.closed_loop import simulate_closed_loop
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 from butterfly_robot.simulation.verdict import judge
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 CONFIG = Path(__file__).with_name("fast_sine.toml")
 #: (label, table, key, value) of each variant; ``None``: the config as it is.

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from butterfly_robot.config import RobotConfig, load_config
 from butterfly_robot.planning import plan
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 C_VALUES = (0.15, 0.2, 0.25, 0.3, 0.35)

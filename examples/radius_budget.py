@@ -34,7 +34,7 @@ from typing import Any
 
 from butterfly_robot.cluster import run_tasks
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_seeds
+from butterfly_robot.studies.robustness import RobustnessSpec, run_seeds
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 CASES = ("full", "radius only", "mass and J_f only", "controller knows the plant")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from butterfly_robot.config import RobotConfig, load_config
 from butterfly_robot.loop import RADIUS_STD
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 HERE = Path(__file__).parent
 MOTIONS = ("recommended_defaults.toml", "fast_sine.toml", "second_robot_recommended.toml")

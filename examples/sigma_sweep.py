@@ -18,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 HERE = Path(__file__).parent
 CONFIGS = (

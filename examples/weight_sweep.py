@@ -16,7 +16,7 @@ import itertools
 from pathlib import Path
 
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 R = (0.3, 1.0, 3.0)

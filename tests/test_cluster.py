@@ -15,7 +15,7 @@ import pytest
 from butterfly_robot.cluster import ClusterSettings, run_tasks, study_executor
 from butterfly_robot.cluster import _tasks as tasks_module
 from butterfly_robot.config import RobotConfig
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness, run_seeds
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness, run_seeds
 
 
 def _square(i: int, delay: float = 0.0) -> int:

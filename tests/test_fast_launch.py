@@ -13,10 +13,10 @@ import pytest
 from butterfly_robot.config import ConfigError, RobotConfig, load_config
 from butterfly_robot.control import stabilizer_from_config
 from butterfly_robot.loop import Mismatch, loop_options
-from butterfly_robot.simulation import robustness
 from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 from butterfly_robot.simulation.simulator import on_constraint
 from butterfly_robot.simulation.verdict import judge
+from butterfly_robot.studies import robustness
 
 ROOT = Path(__file__).resolve().parents[1]
 

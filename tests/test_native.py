@@ -18,7 +18,7 @@ from butterfly_robot.simulation import (
     simulate,
 )
 from butterfly_robot.simulation._native import native_simulator
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 

@@ -310,7 +310,7 @@ def test_planning_loads_on_first_use_and_keeps_its_submodules():
         planning.nominal_orbit
         is importlib.import_module("butterfly_robot.planning.orbit").nominal_orbit
     )
-    assert planning.recommend is importlib.import_module("butterfly_robot.planning.recommend")
+    assert planning.design is importlib.import_module("butterfly_robot.planning.design")
     with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
         planning.no_such_name  # noqa: B018
 

@@ -22,11 +22,11 @@ from butterfly_robot.control import observer, stabilizer_from_config
 from butterfly_robot.control.radius import FIT_POINTS, nearest_orbit_offset
 from butterfly_robot.deploy import ExportedController, sources_from_config
 from butterfly_robot.loop import SIGMA_ACC_RADIUS, Mismatch, loop_options
-from butterfly_robot.planning.recommend import RECOMMENDED_I_SATURATION
 from butterfly_robot.planning.robust import minimax_shift
 from butterfly_robot.simulation import closed_loop, on_constraint
 from butterfly_robot.simulation.closed_loop import _simulate_closed_loop, simulate_closed_loop
 from butterfly_robot.simulation.verdict import judge
+from butterfly_robot.studies.recommend import RECOMMENDED_I_SATURATION
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -18,8 +18,8 @@ from butterfly_robot import Robot, load_config
 from butterfly_robot.cli.main import main
 from butterfly_robot.loop import SIGMA_ACC_RADIUS
 from butterfly_robot.planning import plan
-from butterfly_robot.planning.recommend import RECOMMENDED_I_SATURATION
 from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.studies.recommend import RECOMMENDED_I_SATURATION
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"

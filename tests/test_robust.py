@@ -189,8 +189,8 @@ def test_recommended_motion_is_held_in_realistic_runs(name) -> None:
     from pathlib import Path
 
     from butterfly_robot.config import load_config
-    from butterfly_robot.planning.recommend import recommend_motion
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.recommend import recommend_motion
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     examples = Path(__file__).resolve().parents[1] / "examples"
     cfg = RobotConfig() if name is None else load_config(examples / name)

@@ -187,7 +187,7 @@ def test_robustness_small_study():
     under 5 % mismatch and axle friction the proportional feedback leaves a standing
     error (`completed_not_held`), which the README reports."""
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     res = run_robustness(cfg, RobustnessSpec(runs=4, seed=1, duration=5.0))
@@ -199,7 +199,7 @@ def test_robustness_small_study():
 @pytest.mark.slow
 def test_robustness_study():
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     res = run_robustness(cfg, RobustnessSpec(runs=20, seed=1, duration=20.0))
@@ -227,7 +227,7 @@ def test_config_loop_and_control_tables(tmp_path):
 
 
 def test_robustness_statistics_from_runs():
-    from butterfly_robot.simulation.robustness import (
+    from butterfly_robot.studies.robustness import (
         RobustnessResult,
         RobustnessRun,
         RobustnessSpec,

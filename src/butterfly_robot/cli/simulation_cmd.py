@@ -222,7 +222,7 @@ def _cmd_stabilize(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     cfg = _load(args)
     spec = RobustnessSpec(

@@ -108,7 +108,7 @@ def run_bench(
     from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
     from butterfly_robot.simulation._native import native_simulator
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)
     ref = load_reference()

@@ -90,7 +90,7 @@ def measure_targets(
     from butterfly_robot.planning import plan
     from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation.closed_loop import simulate_closed_loop
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)
     out: list[Target] = []
@@ -161,7 +161,7 @@ def _heavy_targets(say: Callable[[str], None]) -> list[Target]:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.model import Robot
     from butterfly_robot.planning.design import design_vhc
-    from butterfly_robot.planning.recommend import recommend_motion
+    from butterfly_robot.studies.recommend import recommend_motion
 
     out = []
     say("targets: one sine-family design")

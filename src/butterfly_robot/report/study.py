@@ -5,7 +5,7 @@ large ball; the ``phi = varphi`` assumption; dynamics validation (circle vs gene
 model, energy with the exact and with the thesis' Coriolis matrix); VHC feasibility
 and the admissible ``c``; the nominal orbit and phase portrait; the open-loop
 feed-forward run; the stabilized runs (ideal and realistic); a robustness sample.
-Then the motion the package recommends for this robot (``planning.recommend``: the
+Then the motion the package recommends for this robot (``studies.recommend``: the
 robust design under the config's ``[hardware]`` margins), stabilized for the held
 torque, run for 600 s in the realistic loop and in a 200-run realistic Monte-Carlo
 (|y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch).
@@ -50,10 +50,6 @@ from butterfly_robot.planning import (
     plan,
     sine_admissible_interval,
 )
-from butterfly_robot.planning.recommend import (
-    RecommendedMotion,
-    recommend_motion,
-)
 from butterfly_robot.planning.vhc import SineVHC
 from butterfly_robot.simulation import (
     FeedForward,
@@ -64,8 +60,12 @@ from butterfly_robot.simulation import (
     simulate,
 )
 from butterfly_robot.simulation.closed_loop import simulate_closed_loop
-from butterfly_robot.simulation.robustness import RobustnessResult, RobustnessSpec, run_robustness
 from butterfly_robot.simulation.verdict import judge, with_verdict
+from butterfly_robot.studies.recommend import (
+    RecommendedMotion,
+    recommend_motion,
+)
+from butterfly_robot.studies.robustness import RobustnessResult, RobustnessSpec, run_robustness
 
 __all__ = ["STEPS", "Study", "run_study"]
 
@@ -145,7 +145,7 @@ class Study:
     realistic: SimulationResult | None
     robustness: RobustnessResult | None
     timings: dict[str, float] = field(default_factory=dict)
-    #: The motion the package recommends for this robot (``planning.recommend``), its
+    #: The motion the package recommends for this robot (``studies.recommend``), its
     #: held-torque stabilizer, its long realistic run and its Monte-Carlo.
     recommended: RecommendedMotion | None = None
     recommended_orbit: NominalOrbit | None = None
