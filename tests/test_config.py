@@ -46,6 +46,20 @@ def test_round_trip(tmp_path):
     assert again.to_dict() == cfg.to_dict()
 
 
+def test_robot_from_config_reads_the_robot_of_the_file(tmp_path):
+    """`Robot.from_config` (model) reads the file without the config room: the same
+    robot as `load_config`, thin-shell inertia included, and the same refusal of a key
+    no table holds; `None` is the thesis robot."""
+    text = '[ball]\nmass = 0.006\n[frame]\nshape = "ellipse"\nsemi_axis_x = 0.1\n'
+    text += "semi_axis_y = 0.08\n[vhc]\nc = 0.3\n"
+    p = write(tmp_path, text)
+    assert Robot.from_config(p).params == load_config(p).params
+    assert Robot.from_config(None).params == Robot().params
+    bad = write(tmp_path, "[ball]\ncolour = 1\n")
+    with pytest.raises(ConfigError, match=r"unknown key `ball\.colour`"):
+        Robot.from_config(bad)
+
+
 def test_thin_shell_inertia_when_not_given(tmp_path):
     cfg = load_config(write(tmp_path, "[ball]\nmass = 0.006\n"))
     assert cfg.params.ball.inertia == pytest.approx(2 / 3 * 0.006 * 16.55e-3**2)

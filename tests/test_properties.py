@@ -14,7 +14,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from butterfly_robot import ButterflyError, ConfigError, Robot, RobotConfig  # noqa: E402
 from butterfly_robot.cli.main import main  # noqa: E402
-from butterfly_robot.config import _TABLES  # noqa: E402
+from butterfly_robot.config_file import TABLES as _TABLES  # noqa: E402
 
 # Values a user can type in TOML: numbers of every size and sign, NaN and inf, booleans,
 # strings, lists and tables.

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,9 +30,9 @@ import numpy as np
 import tomli_w
 
 from butterfly_robot._checks import integer, real
+from butterfly_robot.config_file import check_document, read_document
 from butterfly_robot.errors import ConfigError
-from butterfly_robot.model.parameters import BallParameters, RobotParameters, thin_shell_inertia
-from butterfly_robot.model.shapes import shape_from_config
+from butterfly_robot.model.parameters import RobotParameters, parameters_from_tables
 from butterfly_robot.planning.vhc import VHC, SineVHC, vhc_from_config
 
 __all__ = [
@@ -45,38 +44,6 @@ __all__ = [
     "load_config",
     "save_config",
 ]
-
-_TABLES: dict[str, tuple[str, ...]] = {
-    "ball": ("mass", "radius", "half_gap", "inertia"),
-    "frame": ("inertia", "shape", "a", "b", "radius", "semi_axis_x", "semi_axis_y", "coefficients"),
-    "environment": ("gravity",),
-    "vhc": ("family", "c", "coefficients", "k0", "k"),
-    "launch": ("varphi", "varphi_dot"),
-    "control": ("q", "r", "friction_limit", "i_saturation"),
-    "hold": ("y_rad", "y_dot_rad_s", "i_fraction", "saturation_fraction"),
-    "hardware": ("torque_limit_Nm", "friction_coefficient", "friction_margin", "speed_limit_rad_s"),
-    # Each key switches one imperfection of the realistic loop on (see butterfly_robot.loop).
-    "loop": (
-        "control_rate_hz",
-        "camera_rate_hz",
-        "camera_latency_s",
-        "camera_noise_m",
-        "encoder_counts",
-        "torque_limit_Nm",
-        "coulomb_friction_Nm",
-        "coulomb_friction_backward_Nm",
-        "viscous_friction_Nms",
-        "mismatch_ball_mass",
-        "mismatch_frame_inertia",
-        "mismatch_ball_radius",
-        "mismatch_ball_inertia",
-        "observer_sigma_acc",
-        "observer_disturbance_sigma",
-        "observer_radius_std",
-        "seed",
-    ),
-}
-
 
 #: Largest |launch.varphi| (rad): one revolution each way; any other launch point is
 #: the same point modulo 2 pi, and a huge angle loses its digits (1e20 rad has none).
@@ -315,50 +282,8 @@ class RobotConfig:
         """Validate and build from a parsed TOML document."""
         if not isinstance(data, dict):
             raise ConfigError("the configuration must be a table of tables")
-        for table, value in data.items():
-            if not isinstance(value, dict):
-                if table in _TABLES:
-                    raise ConfigError(f"`{table}` must be a table ([{table}]), got {value!r}")
-                home = [t for t, keys in _TABLES.items() if table in keys]
-                where = f"under [{home[0]}]" if home else f"in one of [{'], ['.join(_TABLES)}]"
-                raise ConfigError(
-                    f"`{table}` is not in a table: every key belongs in one; write it {where}"
-                )
-            if table not in _TABLES:
-                raise ConfigError(
-                    f"unknown table `[{table}]`; allowed tables: {', '.join(_TABLES)}"
-                )
-            for key in value:
-                if key not in _TABLES[table]:
-                    raise ConfigError(
-                        f"unknown key `{table}.{key}`; allowed keys in [{table}]: "
-                        f"{', '.join(_TABLES[table])}"
-                    )
-        notes: list[str] = []
-        b = dict(data.get("ball", {}))
-        defaults = BallParameters()
-        mass = b.get("mass", defaults.mass)
-        radius = b.get("radius", defaults.radius)
-        from_shell = "inertia" not in b and ("mass" in b or "radius" in b)
-        if from_shell:
-            # Validate first so that a bad mass is reported as such, not as a bad inertia.
-            mass = real("ball.mass", mass, "kg", lo=0.0, lo_open=True)
-            radius = real("ball.radius", radius, "m", lo=0.0, lo_open=True)
-            b["inertia"] = thin_shell_inertia(mass, radius)
-            notes.append(
-                f"ball inertia computed as a thin shell: 2/3 m R_b^2 = {b['inertia']:.4g} kg m^2"
-            )
-        ball = BallParameters(**b, inertia_from_shell=from_shell)
-        frame = dict(data.get("frame", {}))
-        frame_inertia = frame.pop("inertia", RobotParameters.frame_inertia)
-        shape = shape_from_config(frame)
-        env = data.get("environment", {})
-        params = RobotParameters(
-            ball=ball,
-            frame_inertia=frame_inertia,
-            shape=shape,
-            gravity=env.get("gravity", RobotParameters.gravity),
-        )
+        check_document(data)
+        params, notes = parameters_from_tables(data)
         vhc = vhc_from_config(dict(data.get("vhc", {})))
         launch = LaunchState(**data.get("launch", {}))
         control = ControlSettings(**data.get("control", {}))
@@ -378,7 +303,7 @@ class RobotConfig:
             loop=loop,
             hold=hold,
             hardware=hardware,
-            notes=tuple(notes),
+            notes=notes,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -417,22 +342,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
     """
     if path is None:
         return RobotConfig()
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        line = p.read_bytes()[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            f"configuration file {str(p)!r} is not UTF-8 text (byte {exc.start}, line {line}); "
-            "save it as UTF-8"
-        ) from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{str(p)!r} is not valid TOML: {exc}") from exc
-    return RobotConfig.from_dict(data)
+    return RobotConfig.from_dict(read_document(path))
 
 
 def save_config(config: RobotConfig, path: str | os.PathLike[str]) -> None:

@@ -8,9 +8,9 @@ from typing import Any
 
 from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
-from butterfly_robot.model.shapes import Butterfly, Shape
+from butterfly_robot.model.shapes import Butterfly, Shape, shape_from_config
 
-__all__ = ["BallParameters", "RobotParameters", "thin_shell_inertia"]
+__all__ = ["BallParameters", "RobotParameters", "parameters_from_tables", "thin_shell_inertia"]
 
 
 def thin_shell_inertia(mass: float, radius: float) -> float:
@@ -160,3 +160,41 @@ class RobotParameters:
             * (1 + ball_inertia),
         )
         return replace(self, ball=ball, frame_inertia=self.frame_inertia * (1 + frame_inertia))
+
+
+def parameters_from_tables(data: dict[str, Any]) -> tuple[RobotParameters, tuple[str, ...]]:
+    """The robot of a configuration document's ``[ball]``, ``[frame]`` and
+    ``[environment]`` tables (:mod:`butterfly_robot.config_file`), and the notes the user
+    should see (a ball inertia computed as a thin shell).
+
+    Raises
+    ------
+    ConfigError
+        A bad value, shape or key of those tables.
+    """
+    notes: list[str] = []
+    b = dict(data.get("ball", {}))
+    defaults = BallParameters()
+    mass = b.get("mass", defaults.mass)
+    radius = b.get("radius", defaults.radius)
+    from_shell = "inertia" not in b and ("mass" in b or "radius" in b)
+    if from_shell:
+        # Validate first so that a bad mass is reported as such, not as a bad inertia.
+        mass = real("ball.mass", mass, "kg", lo=0.0, lo_open=True)
+        radius = real("ball.radius", radius, "m", lo=0.0, lo_open=True)
+        b["inertia"] = thin_shell_inertia(mass, radius)
+        notes.append(
+            f"ball inertia computed as a thin shell: 2/3 m R_b^2 = {b['inertia']:.4g} kg m^2"
+        )
+    ball = BallParameters(**b, inertia_from_shell=from_shell)
+    frame = dict(data.get("frame", {}))
+    frame_inertia = frame.pop("inertia", RobotParameters.frame_inertia)
+    shape = shape_from_config(frame)
+    env = data.get("environment", {})
+    params = RobotParameters(
+        ball=ball,
+        frame_inertia=frame_inertia,
+        shape=shape,
+        gravity=env.get("gravity", RobotParameters.gravity),
+    )
+    return params, tuple(notes)

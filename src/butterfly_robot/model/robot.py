@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 from functools import cached_property
 
+from butterfly_robot.config_file import check_document, read_document
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.model.geometry import Geometry
-from butterfly_robot.model.parameters import RobotParameters
+from butterfly_robot.model.parameters import RobotParameters, parameters_from_tables
 
 __all__ = ["Robot"]
 
@@ -34,11 +35,17 @@ class Robot:
 
     @classmethod
     def from_config(cls, path: str | os.PathLike[str] | None = None) -> Robot:
-        """Robot from a TOML configuration file (``None``: the defaults)."""
-        # Imported here because the config module builds on the model package.
-        from butterfly_robot.config import load_config
+        """Robot from a TOML configuration file (``None``: the defaults).
 
-        return cls(load_config(path).params)
+        The file's tables and keys are checked, and the robot's tables (``[ball]``,
+        ``[frame]``, ``[environment]``) are read; the values of the motion's tables are
+        :func:`butterfly_robot.config.load_config`'s to check.
+        """
+        if path is None:
+            return cls()
+        data = read_document(path)
+        check_document(data)
+        return cls(parameters_from_tables(data)[0])
 
     @cached_property
     def dynamics(self) -> Dynamics:

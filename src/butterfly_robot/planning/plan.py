@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from butterfly_robot._memo import Memo
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.feasibility import FeasibilityReport, analyze
 from butterfly_robot.planning.orbit import NominalOrbit, nominal_orbit
 from butterfly_robot.planning.reduced import ReducedDynamics
-
-if TYPE_CHECKING:  # the config module imports the VHC families from this package
-    from butterfly_robot.config import RobotConfig
 
 __all__ = ["LimitBreach", "Plan", "hardware_breaches", "plan"]
 
@@ -86,7 +83,7 @@ class Plan:
     ``orbit`` is ``None`` when the launch oscillates or alpha vanishes; ``message`` says why.
     """
 
-    config: RobotConfig
+    config: Any
     robot: Robot
     reduced: ReducedDynamics
     report: FeasibilityReport
@@ -120,11 +117,14 @@ class Plan:
         return out
 
 
-def plan(config: RobotConfig | None = None, points: int = 501) -> Plan:
-    """Analyze the configured VHC and compute the nominal orbit of the configured launch."""
-    from butterfly_robot.config import RobotConfig
+def plan(config: Any, points: int = 501) -> Plan:
+    """Analyze the configured VHC and compute the nominal orbit of the configured launch.
 
-    cfg = config if config is not None else RobotConfig()
+    ``config`` is a :class:`butterfly_robot.config.RobotConfig` (its ``params``, ``vhc``,
+    ``launch`` and ``hardware``; ``RobotConfig()`` for the defaults): the configuration
+    builds on planning, so planning takes it as given.
+    """
+    cfg = config
     robot, reduced = _model(cfg.params, cfg.vhc)
     report = analyze(reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
     if not report.alpha_positive:
