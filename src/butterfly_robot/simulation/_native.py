@@ -51,7 +51,7 @@ EVENT_CAPACITY = 4096
 #: Integrator steps between two progress callbacks.
 PROGRESS_EVERY = 2000
 
-_SOURCE = Path(__file__).with_name("dop853.c")
+_SOURCE = Path(__file__).parent / "c" / "dop853.c"
 _PROGRESS = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double)
 
 

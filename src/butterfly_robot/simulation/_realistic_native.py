@@ -46,7 +46,7 @@ ERRORS = {
 #: such limits, so the controller's checks are given these.
 UNLIMITED = 1e300
 
-_SOURCE = Path(__file__).with_name("realistic_loop.c")
+_SOURCE = Path(__file__).parent / "c" / "realistic_loop.c"
 _DP = ctypes.POINTER(ctypes.c_double)
 
 
