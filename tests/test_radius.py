@@ -23,7 +23,7 @@ from butterfly_robot.control.radius import FIT_POINTS, nearest_orbit_offset
 from butterfly_robot.deploy import ExportedController, sources_from_config
 from butterfly_robot.loop import SIGMA_ACC_RADIUS, Mismatch, loop_options
 from butterfly_robot.planning.robust import minimax_shift
-from butterfly_robot.simulation import closed_loop, on_constraint
+from butterfly_robot.simulation import _python_loop, on_constraint
 from butterfly_robot.simulation.closed_loop import _simulate_closed_loop, simulate_closed_loop
 from butterfly_robot.simulation.verdict import judge
 from butterfly_robot.studies.recommend import RECOMMENDED_I_SATURATION
@@ -126,7 +126,7 @@ def test_the_radius_is_estimated(motion, monkeypatch):
             super().__init__(*a, **k)
             filters.append(self)
 
-    monkeypatch.setattr(closed_loop, "LatencyEKF", Kept)
+    monkeypatch.setattr(_python_loop, "LatencyEKF", Kept)
     opts = loop_options(
         cfg.loop, realistic=True, duration=2.0, mu=0.6, mismatch=Mismatch(0.0, 0.0, 0.04)
     )
