@@ -60,6 +60,16 @@ def test_robot_from_config_reads_the_robot_of_the_file(tmp_path):
         Robot.from_config(bad)
 
 
+def test_the_loop_table_of_the_file_is_the_loop_description():
+    """The `[loop]` keys the file accepts (config_file, below the model) are exactly the
+    ones the loop's description reads (loop, above control): the two floors agree."""
+    from butterfly_robot import loop
+    from butterfly_robot.config_file import TABLES
+
+    assert set(TABLES["loop"]) == set(loop.LOOP_KEYS) | set(loop._MISMATCH_KEYS)
+    assert set(loop.TUNING_KEYS) <= set(loop.LOOP_KEYS)
+
+
 def test_thin_shell_inertia_when_not_given(tmp_path):
     cfg = load_config(write(tmp_path, "[ball]\nmass = 0.006\n"))
     assert cfg.params.ball.inertia == pytest.approx(2 / 3 * 0.006 * 16.55e-3**2)
