@@ -8,7 +8,7 @@ import math
 import pytest
 
 from butterfly_robot.simulation.hold import empirical_quantile, hold_factor, run_ratios
-from butterfly_robot.simulation.robustness import RobustnessResult, RobustnessRun, RobustnessSpec
+from butterfly_robot.studies.robustness import RobustnessResult, RobustnessRun, RobustnessSpec
 
 LIMITS = (0.01, 0.1, 1.44)
 
