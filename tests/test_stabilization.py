@@ -19,8 +19,9 @@ from butterfly_robot.control import (
     rk4_step_function,
     solve_periodic_riccati,
 )
+from butterfly_robot.loop import LoopOptions, Mismatch
 from butterfly_robot.simulation import SimulationOptions, on_constraint, simulate
-from butterfly_robot.simulation.closed_loop import LoopOptions, Mismatch, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +187,7 @@ def test_robustness_small_study():
     under 5 % mismatch and axle friction the proportional feedback leaves a standing
     error (`completed_not_held`), which the README reports."""
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     res = run_robustness(cfg, RobustnessSpec(runs=4, seed=1, duration=5.0))
@@ -198,7 +199,7 @@ def test_robustness_small_study():
 @pytest.mark.slow
 def test_robustness_study():
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     res = run_robustness(cfg, RobustnessSpec(runs=20, seed=1, duration=20.0))
@@ -209,7 +210,7 @@ def test_robustness_study():
 
 def test_config_loop_and_control_tables(tmp_path):
     from butterfly_robot import load_config
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     p = tmp_path / "c.toml"
     p.write_text(
@@ -226,7 +227,7 @@ def test_config_loop_and_control_tables(tmp_path):
 
 
 def test_robustness_statistics_from_runs():
-    from butterfly_robot.simulation.robustness import (
+    from butterfly_robot.studies.robustness import (
         RobustnessResult,
         RobustnessRun,
         RobustnessSpec,
