@@ -199,9 +199,12 @@ def retime(
         # Empty (or, to the float arithmetic, a point): no increasing time line there.
         if np.any(hi - lo <= _EMPTY * half):
             # Name the step back that the rounding cannot explain (else the first one).
-            k = next(
-                (j for j in range(a, b) if t[j + 1] + half[j + 1 - a] <= t[j] - half[j - a]),
-                next(j for j in range(a, b) if t[j + 1] <= t[j]),
+            gap = (t[a:b] - half[:-1]) - (t[a + 1 : b + 1] + half[1:])  # >= 0: no overlap
+            beyond = np.flatnonzero(gap >= -_EMPTY * half[:-1])
+            k = (
+                a + int(beyond[0])
+                if beyond.size
+                else a + int(np.argmax(np.diff(t[a : b + 1]) <= 0))
             )
             raise TimeStepError(k + 1, float(2 * half[k + 1 - a]))
         w = np.arange(1, b - a + 2) / (b - a + 2)

@@ -1,0 +1,388 @@
+"""Real recordings read as they are: terminal captures, rounded time stamps, restarts,
+and the unit checks' mirror cases (docs/logs.md).
+
+The real files are the second robot's recordings in ``tests/data/robot_logs`` (README
+there); the synthetic captures are written here with the escape sequences, carriage
+returns, prompts and build output of those files.
+"""
+
+from __future__ import annotations
+
+import gzip
+import lzma
+import math
+import re
+from decimal import Decimal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from butterfly_robot.logs import LogError, describe_log, read_log
+
+DATA = Path(__file__).resolve().parent / "data" / "robot_logs"
+REAL = sorted(DATA.glob("*.txt.xz"))
+
+# What a `script` capture of the robot's terminal holds around the loop's lines.
+OSC = "\x1b]0;butterfly@butterfly-nuc: ~/butterfly_feedback\x07"
+PROMPT = (
+    f"{OSC}\x1b[01;32mbutterfly@butterfly-nuc\x1b[00m:\x1b[01;34m~/butterfly_feedback\x1b[00m$ "
+)
+HEADER = [
+    "Script started on fre 26 mar 2021 12:12:54 CET",
+    PROMPT + "./ma\rake.sh\x1b[A\r",  # the shell's line wrap and a cursor move
+    "-- Configuring done\r",
+    "[ 13%] Built target cppmisc\r",
+    "\x1b[35m\x1b[1mScanning dependencies of target overturn_controller\x1b[0m\r",
+    "[ 58%] \x1b[32m\x1b[1mLinking CXX executable overturn_controller\x1b[0m\r",
+    PROMPT + "./o \rverturn.sh\r",
+    "[inf] initializing hardware..\r",
+    "[inf] done\r",
+]
+HEADER_KINDS = {"blank": 0, "terminal": 3, "message": 2, "other": 4}
+HEADER_ESCAPES = sum(line.count("\x1b") for line in HEADER)  # one ESC opens each
+
+
+def _line(t: str, theta: float, torque: float = 0.0, x: float = 0.0, y: float = 0.0) -> str:
+    return f"[inf] t={t},torque={torque:g},theta={theta:g},phi=0,dtheta=1,dphi=0,x={x:g},y={y:g}\r"
+
+
+def _write_xz(path: Path, lines: list[str], end: str = "\n") -> Path:
+    path.write_bytes(lzma.compress(("\n".join(lines) + end).encode()))
+    return path
+
+
+def _half_unit(text: str, significant: int | None) -> float:
+    """Half a unit of the last printed digit, derived here from the text alone:
+    with ``significant`` digits (``%g``, trailing zeros dropped) or the decimals."""
+    d = Decimal(text)
+    if significant is not None:
+        return 0.5 * 10.0 ** (d.adjusted() - significant + 1)
+    return 0.5 * 10.0 ** d.as_tuple().exponent
+
+
+# -- terminal captures -------------------------------------------------------------
+
+
+def test_a_terminal_capture_is_read_as_it_is(tmp_path):
+    times = [f"{5 + 0.0011 * k:.6g}" for k in range(40)]
+    data = [_line(t, 757.0 + 0.0011 * k, torque=0.002) for k, t in enumerate(times)]
+    data[3] = "\x1b[K" + data[3]  # an erase-line sequence before a data line
+    data[10] = "^C" + data[10]  # the terminal's echo of Ctrl-C
+    lines = [*HEADER, *data[:20], "[wrn] camera frame late\r", *data[20:], "[inf] t=5.0451,torq"]
+    run = read_log(_write_xz(tmp_path / "capture.txt.xz", lines, end=""))
+    assert len(run.t) == 40
+    assert np.array_equal(run.t, [float(t) for t in times])  # nothing re-timed here
+    assert np.allclose(run.theta, 757.0 + 0.0011 * np.arange(40), rtol=0, atol=5e-4)
+    assert run.skipped_by_kind == {**HEADER_KINDS, "message": 3}
+    assert run.skipped == sum(run.skipped_by_kind.values()) == 10
+    # The last line is cut off (the file ends inside it): malformed, with its number.
+    assert run.malformed == 1 and run.malformed_lines == (len(lines),)
+    assert run.line is not None and run.line[0] == len(HEADER) + 1
+    assert run.stripped["escape_sequences"] == HEADER_ESCAPES + 1
+    assert run.stripped["carriage_returns"] == sum(ln.count("\r") for ln in lines)
+    assert run.frames == 0  # x = y = 0: the loop saw no ball
+    assert run.summary()["skipped_by_kind"]["terminal"] == 3
+
+
+def test_a_line_the_file_ends_inside_is_malformed_even_if_it_parses(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    # Cut off after "y=0.08" of "y=0.0851558": it parses, but its value is short.
+    lines[-1] = "[inf] t=0.005,torque=0,theta=0,x=0.01,y=0.08"
+    p = tmp_path / "cut.log"
+    p.write_text("\n".join(lines))  # no line end after it
+    run = read_log(p)
+    assert len(run.t) == 4 and run.malformed_lines == (5,)
+    p.write_text("\n".join(lines) + "\n")
+    assert len(read_log(p).t) == 5
+
+
+def test_carriage_return_segments_are_read_one_by_one(tmp_path):
+    p = tmp_path / "cr.log"
+    p.write_text(
+        "[inf] t=0.001,torque=0,theta=0,x=0,y=0\r[inf] t=0.002,torque=0,theta=0,x=0,y=0\r\n"
+        "[inf] t=0.003,torque=0,theta=0,x=0,y=0\r\n"
+    )
+    run = read_log(p)
+    assert run.t.tolist() == [0.001, 0.002, 0.003] and run.line.tolist() == [1, 1, 2]
+
+
+def test_gzip_and_plain_read_the_same_samples(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.01 * k, x=0.01, y=0.08 + 1e-4 * k) for k in range(1, 30)]
+    plain = tmp_path / "run.log"
+    plain.write_text("\n".join(lines) + "\n")
+    gz = tmp_path / "run.log.gz"
+    gz.write_bytes(gzip.compress(plain.read_bytes()))
+    xz = _write_xz(tmp_path / "run.log.xz", lines)
+    a, b, c = read_log(plain), read_log(gz), read_log(xz)
+    for r in (b, c):
+        assert np.array_equal(r.t, a.t) and np.array_equal(r.camera_y, a.camera_y)
+    assert a.frames == 29
+    bad = tmp_path / "cut.log.xz"
+    bad.write_bytes(xz.read_bytes()[:-20])
+    with pytest.raises(LogError, match=r"not a complete \.xz file"):
+        read_log(bad)
+
+
+# -- time stamps -------------------------------------------------------------------
+
+
+def _g_log(tmp_path: Path, stamps: list[str]) -> Path:
+    return _write_xz(
+        tmp_path / "g.txt.xz",
+        [*HEADER, *(_line(s, 1.0 + 1e-3 * k) for k, s in enumerate(stamps))],
+    )
+
+
+def test_repeated_and_slightly_backward_times_are_retimed_within_their_rounding(tmp_path):
+    # Printed with %g and 6 digits (as the robot's loop did): ties from a late tick
+    # followed by a quick one, and across 10 s a step back that rounding explains:
+    # "10" is 10.0000 +- 5e-5, "9.99999" is 9.99999 +- 5e-6.
+    stamps = [f"{9.95 + 0.0011 * k:.6g}" for k in range(40)]
+    stamps += ["9.99998", "10", "9.99999", "10.0011", "10.0021", "10.0021", "10.0021", "10.0032"]
+    stamps += [f"{10.0043 + 0.0011 * k:.6g}" for k in range(30)]
+    stamps[12] = stamps[11]  # a tie below 10 s (unit 1e-5)
+    run = read_log(_g_log(tmp_path, stamps))
+    printed = np.array([float(s) for s in stamps])
+    half = np.array([_half_unit(s, 6) for s in stamps])
+    assert np.all(np.diff(run.t) > 0)
+    assert np.all(np.abs(run.t - printed) <= half * (1 + 1e-9))
+    involved = set()
+    for i in np.flatnonzero(np.diff(printed) <= 0):
+        involved |= {int(i), int(i) + 1}
+    untouched = [i for i in range(len(stamps)) if i not in involved]
+    assert np.array_equal(run.t[untouched], printed[untouched])
+    assert 0 < run.retimed <= len(involved) == 2 + 2 + 3
+    assert run.max_time_shift <= 5e-5
+    assert run.summary()["retimed_samples"] == run.retimed
+    assert any("re-timed" in s for s in describe_log(run.summary()))
+
+
+def test_fixed_decimal_stamps_use_their_decimals(tmp_path):
+    # "%.3f": trailing zeros printed, so the unit is 1e-3 s wherever the value is.
+    stamps = [f"{0.001 * k:.3f}" for k in range(1, 40)]
+    stamps.insert(20, stamps[19])
+    p = tmp_path / "f.log"
+    p.write_text("\n".join(_line(s, 0.0) for s in stamps) + "\n")
+    run = read_log(p)
+    printed = np.array([float(s) for s in stamps])
+    assert np.all(np.diff(run.t) > 0)
+    assert np.all(np.abs(run.t - printed) <= 0.5e-3 * (1 + 1e-9))
+    assert run.retimed == 2
+
+
+@pytest.mark.parametrize(
+    ("stamps", "line"),
+    [
+        # One unit back at the same resolution: rounding never turns increasing
+        # times into decreasing ones.
+        ([f"{5 + 0.0011 * k:.6g}" for k in range(30)] + ["5.0318", "5.0341"], 31),
+        ([f"{10.0051 + 0.0011 * k:.6g}" for k in range(30)] + ["10.0181"], 31),
+    ],
+)
+def test_a_real_backward_jump_is_refused_with_its_line(tmp_path, stamps, line):
+    p = _g_log(tmp_path, stamps)
+    with pytest.raises(LogError, match=rf"line {len(HEADER) + line}: time goes from") as err:
+        read_log(p)
+    assert f"from {stamps[line - 2]} to {stamps[line - 1]} s" in str(err.value)
+    assert "np." not in str(err.value)
+
+
+def test_messages_print_plain_numbers(tmp_path):
+    csv = "t_s,theta_rad,camera_x_m,camera_y_m,torque_Nm\n"
+    cases = {
+        csv + "0,0,,,0\n2.999,0,,,0\n2.998,0,,,0\n": "line 4: time goes from 2.999 to 2.998 s",
+        csv + "0,0,,,0\n0.001,0,,,nan\n": "line 3: `torque` is nan, not a number",
+        csv + "0,0,-12.1,84.9,0\n0.001,0,,,0\n": "line 2: `camera_x` = -12.1;",
+        csv + "0,0,,,0\n0.001,-57.3,,,0\n": "line 3: theta jumps by 57.3 rad",
+    }
+    for k, (text, expected) in enumerate(cases.items()):
+        p = tmp_path / f"m{k}.csv"
+        p.write_text(text)
+        with pytest.raises(LogError) as err:
+            read_log(p)
+        assert expected in str(err.value) and "np." not in str(err.value), str(err.value)
+
+
+# -- several recordings in one capture ----------------------------------------------
+
+
+def _two_runs(tmp_path: Path, between: list[str]) -> Path:
+    first = [_line(f"{5 + 0.0011 * k:.6g}", 10.0 + 0.001 * k) for k in range(30)]
+    second = [_line(f"{5 + 0.0011 * k:.6g}", 20.0 + 0.001 * k) for k in range(50)]
+    return _write_xz(tmp_path / "two.txt.xz", [*HEADER, *first, *between, *second])
+
+
+def test_a_restart_after_a_prompt_starts_a_new_recording(tmp_path):
+    p = _two_runs(tmp_path, ["[inf] stopped\r", PROMPT + "./overturn.sh\r", *HEADER[-2:]])
+    run = read_log(p)
+    assert len(run.t) == 50 and run.run_index == 2 and run.theta[0] == 20.0
+    assert len(run.runs) == 2 and run.runs[0].startswith("1: lines 10-39, 30 samples")
+    first = read_log(p, run=1)
+    assert len(first.t) == 30 and first.theta[0] == 10.0
+    with pytest.raises(LogError, match="holds 2 recording"):
+        read_log(p, run=3)
+    assert "2 recordings in the log" in describe_log(run.summary())[0]
+
+
+def test_a_restart_with_messages_only_and_time_back_to_start(tmp_path):
+    run = read_log(_two_runs(tmp_path, HEADER[-2:]))
+    assert len(run.t) == 50 and run.summary()["runs_in_log"] == 2
+
+
+def test_a_step_back_without_lines_between_is_not_a_restart(tmp_path):
+    with pytest.raises(LogError, match=rf"line {len(HEADER) + 31}: time goes from 5.0319 to 5 s"):
+        read_log(_two_runs(tmp_path, []))
+
+
+def test_a_long_pause_starts_a_new_recording(tmp_path):
+    # The ball recording starts so: one sample at t = 0, then the loop 4.1 s later.
+    lines = [_line("0", 1.0), *(_line(f"{4.09652 + 0.0011 * k:.6g}", 1.0) for k in range(40))]
+    run = read_log(_write_xz(tmp_path / "p.txt.xz", lines))
+    assert len(run.t) == 40 and run.runs[0].startswith("1: lines 1-1, 1 samples")
+
+
+# -- unit checks: mirror cases ---------------------------------------------------------
+
+CSV = "t_s,theta_rad,camera_x_m,camera_y_m,torque_Nm\n"
+
+
+@pytest.mark.parametrize(
+    ("rows", "match"),
+    [
+        ("0,0,12.1,84.9,0\n0.001,0,,,0\n", "`camera_x` = 12.1; is it in millimetres"),
+        ("0,0,-12.1,84.9,0\n0.001,0,,,0\n", "`camera_x` = -12.1; is it in millimetres"),
+        ("0,0,-12.1,-84.9,0\n0.001,0,,,0\n", "`camera_x` = -12.1"),
+        ("0,0,0.0121,-84.9,0\n0.001,0,,,0\n", "`camera_y` = -84.9; is it in millimetres"),
+        ("0,0,,,0\n0.001,0,-2.01,0,0\n", "line 3: `camera_x` = -2.01"),
+        ("0,0,,,0\n0.001,57.3,,,0\n", "theta jumps by 57.3 rad"),
+        ("0,0,,,0\n0.001,-57.3,,,0\n", "theta jumps by 57.3 rad"),
+        ("0,10,,,0\n0.001,6.8,,,0\n", "theta jumps by 3.2 rad"),
+        ("0,-10,,,0\n0.001,-6.8,,,0\n", "theta jumps by 3.2 rad"),
+        ("0,0,,,0\n1,0,,,0\n2,0,,,0\n", "milli"),
+        ("-2,0,,,0\n-1,0,,,0\n0,0,,,0\n", "milli"),
+    ],
+)
+def test_unit_checks_refuse_both_signs(tmp_path, rows, match):
+    p = tmp_path / "log.csv"
+    p.write_text(CSV + rows)
+    with pytest.raises(LogError, match=match):
+        read_log(p)
+
+
+@pytest.mark.parametrize(
+    "rows",
+    [
+        "0,0,2.0,-2.0,0\n0.001,0,-2.0,2.0,0\n",  # at the bound, both signs
+        "0,10,,,0\n0.001,6.9,,,0\n",  # a step of 3.1 rad < pi, backwards
+        "0,-10,,,0\n0.001,-13.1,,,0\n",
+        "-0.002,0,,,0\n-0.001,0,,,0\n0,0,,,0\n",  # negative times
+    ],
+)
+def test_unit_checks_accept_both_signs_within_the_bounds(tmp_path, rows):
+    p = tmp_path / "log.csv"
+    p.write_text(CSV + rows)
+    assert len(read_log(p).t) == rows.count("\n")
+
+
+def test_kv_camera_in_millimetres_is_refused_for_either_sign(tmp_path):
+    for k, x in enumerate((12.1, -12.1)):
+        lines = [_line(f"{0.001 * i:g}", 0.0, x=x, y=84.9) for i in range(1, 5)]
+        p = tmp_path / f"mm{k}.log"
+        p.write_text("\n".join(lines) + "\n")
+        with pytest.raises(LogError, match=f"`camera_x` = {x:g}; is it in millimetres"):
+            read_log(p)
+
+
+# -- the real recordings -------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def texts():
+    """Each real file's text, decompressed here (not by the reader)."""
+    return {p.name: lzma.decompress(p.read_bytes()).decode() for p in REAL}
+
+
+@pytest.fixture(scope="module")
+def real():
+    assert len(REAL) == 7, REAL
+    return {p.name: read_log(p) for p in REAL}
+
+
+def test_the_real_recordings_are_in_the_repository():
+    assert DATA.is_relative_to(Path(__file__).resolve().parents[1])
+    assert (DATA / "README.md").is_file()
+    assert {p.name for p in REAL} == {
+        "ball_on_still_frame.txt.xz",
+        *(f"frame_only_v_ref_{s}{v}.txt.xz" for s in ("", "negative_") for v in (1, 2, 5)),
+    }
+
+
+def test_each_real_recording_reads_with_sensible_samples(real):
+    for name, run in real.items():
+        assert len(run.t) > 1000, name
+        assert np.all(np.diff(run.t) > 0)
+        # The loop ran at about 900 Hz: the median period is 1.1 ms.
+        assert abs(float(np.median(np.diff(run.t))) - 1.1e-3) < 0.1e-3, name
+        assert run.skipped_by_kind["terminal"] >= 3 and run.skipped_by_kind["other"] >= 20
+        assert run.skipped_by_kind["message"] >= 2  # "initializing hardware..", "done"
+        assert run.stripped["escape_sequences"] > 50 and run.stripped["carriage_returns"] > 1000
+        assert run.malformed <= 1  # at most the line the capture ends inside
+
+
+def test_every_line_of_a_real_recording_is_accounted_for(real, texts):
+    for p in REAL:
+        run = real[p.name]
+        text = texts[p.name]
+        n_lines = text.count("\n") + (0 if text.endswith("\n") else 1)
+        other_runs = sum(int(re.search(r", (\d+) samples", r).group(1)) for r in run.runs)
+        other_runs -= len(run.t) if run.runs else 0
+        assert len(run.t) + other_runs + run.malformed + run.skipped == n_lines, p.name
+
+
+def test_frame_only_runs_turn_at_their_reference_speed(real):
+    for name, run in real.items():
+        if not name.startswith("frame_only"):
+            continue
+        v = float(re.search(r"v_ref_(negative_)?(\d)", name).group(2))
+        v = -v if "negative" in name else v
+        # theta is accumulated over turns, in radians: its mean rate is the reference.
+        rate = (run.theta[-1] - run.theta[0]) / (run.t[-1] - run.t[0])
+        assert abs(rate - v) < 0.05 * abs(v), (name, rate)
+        assert run.frames == 0  # the ball is out: x = y = 0, no ball seen
+
+
+def test_the_ball_on_a_still_frame_sits_at_the_rolling_distance(real):
+    run = real["ball_on_still_frame.txt.xz"]
+    assert np.ptp(run.theta) < 1e-3  # the frame is held still
+    assert run.frames > 1000
+    r = np.hypot(run.camera_x, run.camera_y)
+    r = r[np.isfinite(r)]
+    # Ball centre at the bottom of the frame (DESIGN.md's second robot): the contour
+    # delta(0) plus the centre's height above the plates, sqrt(R_b^2 - d^2).
+    delta0 = 0.1148 - 0.04023 - 0.001535 + 0.001152 + 0.0008215
+    expected = delta0 + math.sqrt(0.0166**2 - 0.0135**2)
+    assert abs(float(np.median(r)) - expected) < 0.02 * expected
+    # It rocks and settles: the first seconds swing wider than the last ones.
+    x = run.camera_x[np.isfinite(run.camera_x)]
+    assert np.ptp(x[: len(x) // 10]) > 5 * np.ptp(x[-len(x) // 10 :])
+    s = run.summary()
+    assert s["runs_in_log"] == 3 and s["run"] == 3  # a 1-sample start, t = 0, then 4.1 s on
+
+
+def test_real_time_stamps_are_retimed_within_their_printed_rounding(real, texts):
+    for p in REAL:
+        run = real[p.name]
+        lines = texts[p.name].split("\n")
+        # The printed stamps of the samples read, found here with a regex of its own.
+        assert run.line is not None
+        stamps = re.findall(r"t=([^,]+),", "\n".join([lines[k - 1] for k in run.line]))
+        assert len(stamps) == len(run.t)
+        assert not any("." in s and s.endswith("0") for s in stamps)  # %g: 6 digits
+        shown = np.array([float(s) for s in stamps])
+        # 6 significant digits: half a unit of the 6th digit of each (positive) stamp.
+        half = 0.5 * 10.0 ** (np.floor(np.log10(shown)) - 5)
+        assert np.all(np.abs(run.t - shown) <= half * (1 + 1e-9)), p.name
+        ties = int(np.sum(np.diff(shown) == 0))
+        assert ties > 0 and run.retimed >= ties, p.name
+        assert np.sum(run.t != shown) == run.retimed
