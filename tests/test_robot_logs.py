@@ -370,6 +370,18 @@ def test_the_ball_on_a_still_frame_sits_at_the_rolling_distance(real):
     assert s["runs_in_log"] == 3 and s["run"] == 3  # a 1-sample start, t = 0, then 4.1 s on
 
 
+def test_the_stalled_loop_at_the_end_of_a_recording_is_reported(real, texts):
+    # frame_only_v_ref_negative_5 ends with a 46 ms pause (45.3645 -> 45.4103 s).
+    s = real["frame_only_v_ref_negative_5.txt.xz"].summary()
+    line = s["largest_time_step_line"]
+    assert (
+        texts["frame_only_v_ref_negative_5.txt.xz"]
+        .split("\n")[line - 1]
+        .startswith("[inf] t=45.4103,")
+    )
+    assert abs(s["largest_time_step_s"] - (45.4103 - 45.3645)) < 1e-4
+
+
 def test_real_time_stamps_are_retimed_within_their_printed_rounding(real, texts):
     for p in REAL:
         run = real[p.name]

@@ -176,6 +176,13 @@ class RecordedRun:
             "runs_in_log": max(len(self.runs), 1),
             "run": self.run_index,
         }
+        if len(self.t) > 1:
+            # The longest pause between two samples (a stalled loop), and where it ends.
+            dt = np.diff(self.t)
+            i = int(np.argmax(dt))
+            out["largest_time_step_s"] = float(dt[i])
+            if self.line is not None:
+                out["largest_time_step_line"] = int(self.line[i + 1])
         if self.runs:
             out["runs"] = list(self.runs)
         if any(self.stripped.values()):
