@@ -398,3 +398,16 @@ def test_real_time_stamps_are_retimed_within_their_printed_rounding(real, texts)
         ties = int(np.sum(np.diff(shown) == 0))
         assert ties > 0 and run.retimed >= ties, p.name
         assert np.sum(run.t != shown) == run.retimed
+
+
+def test_a_bad_value_among_many_lines_is_malformed_and_an_empty_one_is_nan(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.001 * k) for k in range(1, 201)]
+    lines[50] = lines[50].replace("torque=0", "torque=oops")
+    lines[60] = lines[60].replace("dphi=0", "dphi=")
+    lines[70] = lines[70].replace("theta=", "theta=1_0").replace("1_00.", "1_0.")
+    p = tmp_path / "bad.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.malformed_lines == (51, 71) and len(run.t) == 198
+    dphi = run.extra["dphi"]
+    assert np.isnan(dphi[59]) and np.count_nonzero(np.isnan(dphi)) == 1

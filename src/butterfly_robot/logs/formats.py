@@ -405,21 +405,24 @@ def _parse_bodies(bodies: list[str]) -> tuple[dict[str, FloatArray], list[str], 
     n_eq = np.fromiter(map(str.count, bodies, itertools.repeat("=")), dtype=np.int64, count=n)
     n_comma = np.fromiter(map(str.count, bodies, itertools.repeat(",")), dtype=np.int64, count=n)
     regular = n_comma == n_eq - 1
-    for k in np.unique(n_eq[regular]).tolist():
-        rows = np.flatnonzero(regular & (n_eq == k))
+
+    def read_group(rows: NDArray[np.intp], k: int, checked: bool) -> bool:
+        """Read lines of ``k`` pairs together; False if one of them needs a closer look."""
         m = len(rows)
         group = bodies if m == n else [bodies[i] for i in rows.tolist()]
         # "t=1,x=2" and "t=3,x=4" -> ["t", "1", "x", "2", "t", "3", "x", "4"]
         parts = "=".join(group).replace(",", "=").split("=")
         if len(parts) != 2 * m * k:
-            continue
+            return False
         keys, texts = parts[0::2], parts[1::2]
-        if "_" in "".join(texts):
-            continue
+        if checked:  # each line matched _KV_LINE: an empty value is NaN
+            texts = [v if v.strip() else "nan" for v in texts]
+        elif "_" in "".join(texts):
+            return False
         try:
             values = np.array(list(map(float, texts))).reshape(m, k)
-        except ValueError:  # an empty value or not a number: read those lines one by one
-            continue
+        except ValueError:  # an empty value or not a number
+            return False
         layout = keys[:k]
         if keys == layout * m:
             same = np.ones(m, dtype=bool)
@@ -427,7 +430,7 @@ def _parse_bodies(bodies: list[str]) -> tuple[dict[str, FloatArray], list[str], 
             same = np.all(np.array(keys, dtype=object).reshape(m, k) == np.array(layout), axis=1)
         names = [key.strip() for key in layout]
         if any(r not in names for r in _KV_REQUIRED):
-            continue
+            return True  # these lines are read one by one (and found malformed)
         for j, key in enumerate(names):
             if key in cols:
                 cols[key][rows[same]] = values[same, j]
@@ -435,9 +438,17 @@ def _parse_bodies(bodies: list[str]) -> tuple[dict[str, FloatArray], list[str], 
         t_texts = texts[jt::k]
         if any(c.isspace() for c in set("".join(t_texts))):
             t_texts = [s.strip() for s in t_texts]
-        t_col = np.array(t_texts, dtype=object)
-        t_arr[rows[same]] = t_col[same]
+        t_arr[rows[same]] = np.array(t_texts, dtype=object)[same]
         ok[rows[same]] = True
+        return True
+
+    for k in np.unique(n_eq[regular]).tolist():
+        rows = np.flatnonzero(regular & (n_eq == k))
+        if not read_group(rows, k, checked=False):
+            # Leave out the lines that do not parse, and read the others together.
+            good = np.array([_KV_LINE.fullmatch(bodies[i]) is not None for i in rows.tolist()])
+            if good.any():
+                read_group(rows[good], k, checked=True)
     for i in np.flatnonzero(~ok).tolist():
         parsed = _kv_fields(bodies[i])
         if parsed is None:
