@@ -411,3 +411,15 @@ def test_a_bad_value_among_many_lines_is_malformed_and_an_empty_one_is_nan(tmp_p
     assert run.malformed_lines == (51, 71) and len(run.t) == 198
     dphi = run.extra["dphi"]
     assert np.isnan(dphi[59]) and np.count_nonzero(np.isnan(dphi)) == 1
+
+
+def test_a_log_beyond_the_size_bound_is_refused_before_it_is_parsed(tmp_path, monkeypatch):
+    from butterfly_robot.logs import formats
+
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 30)]
+    p = _write_xz(tmp_path / "long.txt.xz", lines)
+    monkeypatch.setattr(formats, "MAX_LOG_CHARS", 1000)
+    with pytest.raises(LogError, match=r"more than 1,000 characters .* split it"):
+        read_log(p)
+    monkeypatch.setattr(formats, "MAX_LOG_CHARS", 10_000)
+    assert len(read_log(p).t) == 29
