@@ -28,6 +28,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
+from itertools import product
 from typing import Any
 
 import casadi as ca
@@ -90,6 +91,30 @@ COBYLA_TOL = 1e-7
 #: (c = 0.2716 at 8.419 rad/s, c = 0.2690 at 8.484 rad/s, gaps 0.00637 and 0.00636)
 #: held 1192 and 1193 of the same 1200 realistic runs (docs/stabilization.md).
 COBYLA_TOL_HOLD = 1e-4
+#: Resolution of the design's result: the final refinement searches the grid of
+#: multiples of these steps (the VHC's coefficients, the launch speed in rad/s), so
+#: that the design printed and simulated is a grid point, the same on every machine
+#: whatever rounding COBYLA's path met (docs/decisions.md, "Designs on a grid").
+GRID_STEP_COEFFICIENT = 1e-4
+GRID_STEP_LAUNCH = 1e-3
+#: A grid neighbour replaces the current point only if it lowers the objective by more
+#: than this fraction of its magnitude: differences at the level of rounding (1e-16
+#: relative, 1e-13 after the quadratures) cannot move the design.
+GRID_IMPROVEMENT = 1e-9
+#: Up to this many design variables the refinement looks at every neighbour of the
+#: grid point (3^n - 1, diagonals included: the ``hold`` gap is kinked along a
+#: diagonal); with more, at the 2 n neighbours along the axes.
+GRID_FULL_NEIGHBOURHOOD = 3
+#: Most moves of the refinement: a bound, never reached from a COBYLA end point
+#: (COBYLA's tolerance is at most one grid step); reaching it is reported.
+GRID_MAX_MOVES = 500
+#: Significant digits of every metric the optimizer sees. Quadratures, exponentials
+#: and sums differ between CPUs in their last bits (vectorized kernels chosen at run
+#: time), and COBYLA's path amplifies such differences into another end point along
+#: the flat valleys of a minimax objective. Rounded to 8 digits (1e-7 relative, far
+#: below any tolerance of the design), two machines see the same numbers except when a
+#: value falls within 1e-13 of a rounding boundary.
+METRIC_DIGITS = 8
 #: Penalty value of a constraint where no rolling orbit exists.
 NO_ORBIT = -1.0
 #: Fewest COBYLA iterations per start that can move off the start point.
@@ -281,6 +306,11 @@ def periodic_peak(y: FloatArray) -> float:
     return float(y1 - (y0 - y2) ** 2 / (8 * curvature))
 
 
+def _rounded(v: float) -> float:
+    """``v`` to :data:`METRIC_DIGITS` significant digits (correctly rounded decimal)."""
+    return float(f"{v:.{METRIC_DIGITS}g}") if math.isfinite(v) else v
+
+
 def _objective_value(objective: str, m: dict[str, float], w: tuple[float, float, float]) -> float:
     if objective == "weighted":
         return w[0] * m["peak_speed"] / 10 + w[1] * m["friction"] + w[2] * m["torque"] / 0.1
@@ -383,11 +413,10 @@ class _Problem:
         key = tuple(np.round(z, 12))
         if key not in self.cache:
             if self.robust is None:
-                self.cache[key] = evaluate_design(
-                    self.base.with_parameters(z[: self.n]), float(z[self.n])
-                )[0]
+                m = evaluate_design(self.base.with_parameters(z[: self.n]), float(z[self.n]))[0]
             else:
-                self.cache[key] = self._robust_metrics(z, self.robust)
+                m = self._robust_metrics(z, self.robust)
+            self.cache[key] = {k: _rounded(float(v)) for k, v in m.items()}
             if self.progress is not None:
                 self.progress(len(self.cache))
         return self.cache[key]
@@ -405,7 +434,7 @@ class _Problem:
         margin above the minimal launch speed (``value`` is the objective if feasible,
         the largest violation otherwise)."""
         if self.robust is None:
-            vmin = minimal_launch_speed(self.base.with_parameters(s), 0.0)
+            vmin = _rounded(minimal_launch_speed(self.base.with_parameters(s), 0.0))
         else:
             # The slowest launch of the slowest-to-start plant must still roll (a launch
             # at rest never rolls: only the plant's own metrics are computed).
@@ -413,7 +442,7 @@ class _Problem:
                 plant_margins(b.with_parameters(s), [0.0])[0].get("min_launch_speed", 0.0)
                 for b in self.plant_bases
             )
-            vmin = worst / (1 - self.robust.launch_error)
+            vmin = _rounded(worst / (1 - self.robust.launch_error))
         out = []
         for margin in LAUNCH_MARGINS:
             zc = np.append(s, vmin + margin)
@@ -421,6 +450,59 @@ class _Problem:
             ok_c = all(v >= 0 for v in vals_c)
             out.append((ok_c, self.fun(zc) if ok_c else -min(vals_c), zc))
         return out
+
+    def feasible(self, z: FloatArray) -> bool:
+        m = self.metrics_at(z)
+        return "friction" in m and all(v >= -1e-6 for v in _constraint_values(m, self.cons))
+
+    def refine_on_grid(self, z: FloatArray) -> tuple[FloatArray, int]:
+        """The grid point (multiples of :data:`GRID_STEP_COEFFICIENT` and
+        :data:`GRID_STEP_LAUNCH`) reached from ``z`` by moves to the best feasible
+        neighbour that improves the objective by more than :data:`GRID_IMPROVEMENT`,
+        and the number of moves. ``z`` itself snaps to its nearest grid point first;
+        if that one is infeasible (``z`` on an active constraint), to its best feasible
+        neighbour. Grid points are ``index / (1 / step)`` with integer indices, so the same
+        index gives the same bits everywhere (the steps must be 1 / an integer)."""
+        steps = np.array([GRID_STEP_COEFFICIENT] * self.n + [GRID_STEP_LAUNCH])
+        # index / (1 / step), both exact in binary, is the double nearest the decimal
+        # grid value (index * step is not: 2910 * 1e-4 = 0.29100000000000004).
+        per_unit = np.rint(1.0 / steps)
+        dims = steps.size
+        if dims <= GRID_FULL_NEIGHBOURHOOD:
+            offsets = [np.array(o) for o in product((-1, 0, 1), repeat=dims) if any(o)]
+        else:
+            eye = np.eye(dims, dtype=np.int64)
+            offsets = [sgn * eye[i] for i in range(dims) for sgn in (-1, 1)]
+
+        def at(idx: NDArray[np.int64]) -> FloatArray:
+            return np.asarray(idx / per_unit, dtype=float)
+
+        def best_neighbour(idx: NDArray[np.int64], bar: float) -> NDArray[np.int64] | None:
+            found: tuple[float, NDArray[np.int64]] | None = None
+            for off in offsets:
+                cand = idx + off
+                zc = at(cand)
+                if not self.feasible(zc):
+                    continue
+                v = self.fun(zc)
+                if v < bar and (found is None or v < found[0]):
+                    found = (v, cand)
+            return None if found is None else found[1]
+
+        idx = np.rint(np.asarray(z, dtype=float) / steps).astype(np.int64)
+        if not self.feasible(at(idx)):
+            first = best_neighbour(idx, math.inf)
+            if first is None:
+                return np.asarray(z, dtype=float), 0  # no feasible grid point next to it
+            idx = first
+        moves = 0
+        while moves < GRID_MAX_MOVES:
+            v = self.fun(at(idx))
+            nxt = best_neighbour(idx, v - GRID_IMPROVEMENT * max(abs(v), 1e-12))
+            if nxt is None:
+                break
+            idx, moves = nxt, moves + 1
+        return at(idx), moves
 
     def cobyla(self, z0: FloatArray, max_evaluations: int) -> tuple[FloatArray, int, str]:
         """COBYLA from ``z0``: its end point, status and message."""
@@ -566,6 +648,18 @@ def design_vhc(
             # COBYLA's status 2: it used its whole budget before reaching its tolerance.
             best = (fun(zs), zs, message, status != 2)
         z = zs if best is None else best[1]
+    grid_note = ""
+    if best is not None:
+        z, moves = prob.refine_on_grid(best[1])
+        if not prob.feasible(z):
+            z = best[1]
+            grid_note = "; NOT ON THE GRID: no feasible grid point next to COBYLA's end"
+        else:
+            grid_note = (
+                f"; on the grid of {GRID_STEP_COEFFICIENT:g} in the coefficients and "
+                f"{GRID_STEP_LAUNCH:g} rad/s in the launch ({moves} moves from COBYLA's end"
+                + (", stopped at the bound on moves)" if moves >= GRID_MAX_MOVES else ")")
+            )
     m = metrics_at(z)
     vals = _constraint_values(m, cons)
     feasible = best is not None
@@ -609,7 +703,7 @@ def design_vhc(
     return DesignResult(
         True,
         f"best of {COBYLA_STARTS} COBYLA runs after {len(cache)} evaluations "
-        f"({best[2] if best else ''}){note}",
+        f"({best[2] if best else ''}){grid_note}{note}",
         family,
         build(z[:n]),
         float(z[n]),
