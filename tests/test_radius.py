@@ -225,3 +225,55 @@ def test_sanitized_main_with_the_radius_state(motion, tmp_path):
     assert res.status == "completed"
     exe = build_program(folder, tmp_path / "bfr_main_asan", sanitize=True)
     assert run_sanitized_main(exe, inputs) == torques
+
+
+def test_a_ball_five_percent_large_rolling_radius_within_one_percent_and_I_held(
+    motion, monkeypatch
+):
+    """A ball 5 % large (its rolling radius sqrt(R_b^2 - r_f^2) then 11.7 % large),
+    camera noise on. Within 5 s the estimated rolling radius is within 1 % of the
+    plant's. Over 10 s (same seed, same launch) the estimate makes the last period's
+    |y| several times smaller and brings |I| within its tolerance; |I| against the
+    planned orbit shrinks only a little (measured 1.36 without, 1.23 with, tolerance
+    1.30), because the controller holds the orbit of the estimated ball nearest the
+    planned one, not the planned speed profile itself (docs/stabilization.md)."""
+    cfg, stab, x0 = motion
+    ball = cfg.params.ball
+    filters = []
+
+    class Kept(observer.LatencyEKF):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            filters.append(self)
+
+    monkeypatch.setattr(_python_loop, "LatencyEKF", Kept)
+    opts = loop_options(
+        cfg.loop, realistic=True, duration=5.0, mu=0.6, mismatch=Mismatch(0.0, 0.0, 0.05)
+    )
+    assert opts.camera_noise > 0
+    res = _simulate_closed_loop(stab.robot, stab.controller, x0, opts, None, native=False)
+    assert res.status == "completed"
+    (ekf,) = filters
+
+    def rolling(radius: float) -> float:
+        return float(np.sqrt(radius**2 - ball.half_gap**2))
+
+    true_r = rolling(ball.radius * 1.05)
+    est_r = rolling(ball.radius * (1 + ekf.radius_error))
+    assert abs(est_r / true_r - 1) < 0.01, (est_r, true_r)
+
+    seen = {}
+    for rs in (0.0, 0.05):
+        o = loop_options(
+            cfg.loop,
+            realistic=True,
+            duration=10.0,
+            mu=0.6,
+            radius_std=rs,
+            mismatch=Mismatch(0.0, 0.0, 0.05),
+        )
+        r = simulate_closed_loop(stab.robot, stab.controller, x0, o)
+        seen[rs] = judge(r, stab.reduced, (0.0, x0[3]), cfg.hold, torque_limit=0.1)
+    assert seen[0.0].verdict == "completed_not_held", seen
+    assert seen[0.05].last_period_max[2] <= seen[0.05].limits[2], seen
+    assert seen[0.0].last_period_max[0] > 3 * seen[0.05].last_period_max[0], seen
