@@ -34,7 +34,7 @@ from typing import Any
 
 from butterfly_robot.cluster import run_tasks
 from butterfly_robot.config import RobotConfig, load_config
-from butterfly_robot.simulation.robustness import RobustnessSpec, run_seeds
+from butterfly_robot.studies.robustness import RobustnessSpec, run_seeds
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
 CASES = ("full", "radius only", "mass and J_f only", "controller knows the plant")
@@ -57,8 +57,9 @@ def _nominal(cfg_json: str) -> Any:
 def one_run(cfg_json: str, case: str, draws: list[float], seed: int) -> tuple[str, ...]:
     """The verdict(s) of one run of ``case``."""
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import Mismatch, loop_options
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
     from butterfly_robot.simulation.verdict import judge
 
     cfg = RobotConfig.from_dict(json.loads(cfg_json))

@@ -24,9 +24,9 @@ from butterfly_robot.cluster import ClusterSettings, run_tasks
 from butterfly_robot.cluster import _tasks as tasks_module
 from butterfly_robot.control.sampled import MAX_CONTROL_RATE, MAX_DESIGN_TICKS, design_sampled
 from butterfly_robot.errors import ConfigError
-from butterfly_robot.simulation import robustness
-from butterfly_robot.simulation.closed_loop import MAX_TICKS, LoopOptions, loop_options
-from butterfly_robot.simulation.robustness import (
+from butterfly_robot.loop import MAX_TICKS, LoopOptions, loop_options
+from butterfly_robot.studies import robustness
+from butterfly_robot.studies.robustness import (
     RobustnessResult,
     RobustnessRun,
     RobustnessSpec,
@@ -275,7 +275,7 @@ def test_a_large_study_keeps_a_few_hundred_bytes_a_run(monkeypatch):
     """16 000 runs (each a stand-in that returns at once, with stand-in draws): the
     study's traced memory peaks below 400 bytes a run. Drawn all at once, with a future
     and a run object kept per run, the same study held about 2.4 kB a run; the columns
-    keep 147 bytes a run (the table doubles: up to 1.5 times that while it grows)."""
+    keep 165 bytes a run (the table doubles: up to 1.5 times that while it grows)."""
     from butterfly_robot.config import RobotConfig
 
     monkeypatch.setattr(robustness, "_one_run", _fake_run)

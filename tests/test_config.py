@@ -46,6 +46,30 @@ def test_round_trip(tmp_path):
     assert again.to_dict() == cfg.to_dict()
 
 
+def test_robot_from_config_reads_the_robot_of_the_file(tmp_path):
+    """`Robot.from_config` (model) reads the file without the config room: the same
+    robot as `load_config`, thin-shell inertia included, and the same refusal of a key
+    no table holds; `None` is the thesis robot."""
+    text = '[ball]\nmass = 0.006\n[frame]\nshape = "ellipse"\nsemi_axis_x = 0.1\n'
+    text += "semi_axis_y = 0.08\n[vhc]\nc = 0.3\n"
+    p = write(tmp_path, text)
+    assert Robot.from_config(p).params == load_config(p).params
+    assert Robot.from_config(None).params == Robot().params
+    bad = write(tmp_path, "[ball]\ncolour = 1\n")
+    with pytest.raises(ConfigError, match=r"unknown key `ball\.colour`"):
+        Robot.from_config(bad)
+
+
+def test_the_loop_table_of_the_file_is_the_loop_description():
+    """The `[loop]` keys the file accepts (config_file, below the model) are exactly the
+    ones the loop's description reads (loop, above control): the two floors agree."""
+    from butterfly_robot import loop
+    from butterfly_robot.config_file import TABLES
+
+    assert set(TABLES["loop"]) == set(loop.LOOP_KEYS) | set(loop._MISMATCH_KEYS)
+    assert set(loop.TUNING_KEYS) <= set(loop.LOOP_KEYS)
+
+
 def test_thin_shell_inertia_when_not_given(tmp_path):
     cfg = load_config(write(tmp_path, "[ball]\nmass = 0.006\n"))
     assert cfg.params.ball.inertia == pytest.approx(2 / 3 * 0.006 * 16.55e-3**2)
@@ -128,6 +152,6 @@ def test_numpy_scalars_are_numbers():
 def test_config_error_is_value_error_and_names_no_internal_field():
     assert issubclass(ConfigError, ValueError)
     with pytest.raises(ValueError, match=r"`loop.camera_rate_hz`, --camera-rate"):
-        from butterfly_robot.simulation.closed_loop import loop_options
+        from butterfly_robot.loop import loop_options
 
         loop_options({"camera_rate_hz": -5.0})

@@ -20,7 +20,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     from butterfly_robot._checks import integer
     from butterfly_robot.perf import run_bench
-    from butterfly_robot.simulation.robustness import MAX_RUNS
+    from butterfly_robot.studies.robustness import MAX_RUNS
 
     # Checked before the first measurement, not minutes later where each is used.
     integer("batch", args.batch, lo=1, hi=MAX_RUNS, error=ValueError, label="`--batch`")

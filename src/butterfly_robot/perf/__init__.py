@@ -49,7 +49,7 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def _stabilized_setup() -> tuple[Any, FloatArray]:
-    from butterfly_robot.simulation import on_constraint
+    from butterfly_robot.planning.reduced import on_constraint
 
     stab = _default_stabilizer()
     x0 = on_constraint(stab.reduced, 0.0, 4.3)
@@ -96,7 +96,7 @@ def run_bench(
         Also run the reference's 30-s stabilized simulation (once; it takes minutes).
     exported_steps : int
         Steps of the exported C controller to time (0: skip;
-        :func:`butterfly_robot.deploy.bench.bench_exported_step`).
+        :func:`butterfly_robot.perf.exported_step.bench_exported_step`).
     targets, heavy_targets : bool
         Measure the second performance issue's targets
         (:func:`butterfly_robot.perf.targets.measure_targets`); ``heavy_targets`` adds
@@ -105,9 +105,10 @@ def run_bench(
     from butterfly_robot import Robot, SineVHC
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.planning import ReducedDynamics
-    from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+    from butterfly_robot.planning.reduced import on_constraint
+    from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
     from butterfly_robot.simulation._native import native_simulator
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)
     ref = load_reference()
@@ -224,11 +225,12 @@ def run_bench(
             "wall_s": batch_s,
             "runs_per_second": batch / batch_s,
             "success_rate": study.success_rate,
+            "hold_factor": study.hold_factor().to_dict(),
         },
     }
     if exported_steps > 0:
         from butterfly_robot.config import load_config
-        from butterfly_robot.deploy.bench import bench_exported_step
+        from butterfly_robot.perf.exported_step import bench_exported_step
 
         say(f"exported C controller: {exported_steps} steps")
         result["exported_step"] = bench_exported_step(load_config(None), steps=exported_steps)
@@ -246,7 +248,8 @@ import time
 t0 = time.perf_counter()
 from butterfly_robot import Robot, SineVHC
 from butterfly_robot.planning import ReducedDynamics
-from butterfly_robot.simulation import FeedForward, SimulationOptions, on_constraint, simulate
+from butterfly_robot.planning.reduced import on_constraint
+from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
 t1 = time.perf_counter()
 robot = Robot()
 rd = ReducedDynamics(robot.dynamics, SineVHC(0.49))

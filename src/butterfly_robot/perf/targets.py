@@ -86,10 +86,11 @@ def measure_targets(
     (minutes)."""
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import loop_options
     from butterfly_robot.planning import plan
-    from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
-    from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
+    from butterfly_robot.planning.reduced import on_constraint
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
+    from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
     say = progress or (lambda s: None)
     out: list[Target] = []
@@ -160,7 +161,7 @@ def _heavy_targets(say: Callable[[str], None]) -> list[Target]:
     from butterfly_robot.config import RobotConfig
     from butterfly_robot.model import Robot
     from butterfly_robot.planning.design import design_vhc
-    from butterfly_robot.planning.recommend import recommend_motion
+    from butterfly_robot.studies.recommend import recommend_motion
 
     out = []
     say("targets: one sine-family design")

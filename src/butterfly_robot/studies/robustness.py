@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from butterfly_robot._checks import integer, real
 from butterfly_robot.cluster import LostTask, run_tasks
+from butterfly_robot.simulation.hold import HoldFactor, hold_factor, run_ratios
 
 __all__ = [
     "LOOPS",
@@ -63,7 +64,7 @@ FloatArray = NDArray[np.float64]
 LOOPS = ("realistic", "sampled", "continuous")
 #: Most runs of one study. The runs are drawn, submitted and collected a window at a
 #: time (:func:`butterfly_robot.cluster.run_tasks`), and each run that comes back keeps
-#: :data:`RunTable.BYTES_PER_RUN` bytes of columns: about 0.15 GB at the bound. At the
+#: :data:`RunTable.BYTES_PER_RUN` bytes of columns: about 0.17 GB at the bound. At the
 #: 6.7 s that ``butterfly-robot bench`` measured for 200 realistic runs of 20 s on 2
 #: cores, the bound is about 9 hours.
 MAX_RUNS = 10**6
@@ -133,11 +134,20 @@ class RobustnessRun:
     verdict: str
     #: Largest ``(|y|, |y_dot|, |I|)`` over the judged window (the verdict's basis).
     last_period_max: tuple[float, float, float] | None = None
+    #: The ``[hold]`` tolerances those maxima were judged against, same units.
+    hold_limits: tuple[float, float, float] | None = None
 
     @property
     def success(self) -> bool:
         """The run held the orbit (:mod:`butterfly_robot.simulation.verdict`)."""
         return self.verdict == "held"
+
+    def hold_ratios(self) -> tuple[float, float, float]:
+        """Last-period maxima over their tolerances; ``inf`` for a run off the orbit
+        (:func:`butterfly_robot.simulation.hold.run_ratios`)."""
+        if self.hold_limits is None:
+            return (math.inf, math.inf, math.inf)
+        return run_ratios(self.verdict, self.last_period_max, self.hold_limits)
 
 
 class RunTable(Sequence[RobustnessRun]):
@@ -149,10 +159,12 @@ class RunTable(Sequence[RobustnessRun]):
     (:meth:`add`); the table grows by doubling, never to more rows than have come back.
     """
 
-    #: Bytes a run keeps: 17 float64 columns, one int64 index, 3 one-byte columns.
-    BYTES_PER_RUN = 17 * 8 + 8 + 3
+    #: Bytes a run keeps: 19 float64 columns, one int64 index, 5 one-byte columns.
+    BYTES_PER_RUN = 19 * 8 + 8 + 5
     _FLOATS = ("theta_error", "speed_error", "t_end", "mu_required")
-    _TRIPLES = ("mismatch", "transverse_error_final", "last_period_max")
+    _TRIPLES = ("mismatch", "transverse_error_final", "last_period_max", "hold_limits")
+    #: The triples that may be None (a flag column says which rows have one).
+    _OPTIONAL = ("last_period_max", "hold_limits")
 
     def __init__(self, capacity: int = 64) -> None:
         cap = max(1, int(capacity))
@@ -162,7 +174,7 @@ class RunTable(Sequence[RobustnessRun]):
         self._f = {k: np.zeros(cap) for k in self._FLOATS}
         self._t = {k: np.zeros((cap, 3)) for k in self._TRIPLES}
         self._rolled = np.zeros(cap, dtype=np.bool_)
-        self._has_lpm = np.zeros(cap, dtype=np.bool_)
+        self._has = {k: np.zeros(cap, dtype=np.bool_) for k in self._OPTIONAL}
         self._status = np.zeros(cap, dtype=np.uint8)
         self._verdict = np.zeros(cap, dtype=np.uint8)
         # Codes of the status and verdict strings, in the order first seen.
@@ -195,7 +207,8 @@ class RunTable(Sequence[RobustnessRun]):
         self._index = bigger(self._index)
         self._f = {k: bigger(v) for k, v in self._f.items()}
         self._t = {k: bigger(v) for k, v in self._t.items()}
-        self._rolled, self._has_lpm = bigger(self._rolled), bigger(self._has_lpm)
+        self._rolled = bigger(self._rolled)
+        self._has = {k: bigger(v) for k, v in self._has.items()}
         self._status, self._verdict = bigger(self._status), bigger(self._verdict)
 
     def add(self, run: RobustnessRun) -> None:
@@ -210,9 +223,10 @@ class RunTable(Sequence[RobustnessRun]):
             self._f[k][i] = getattr(run, k)
         self._t["mismatch"][i] = run.mismatch
         self._t["transverse_error_final"][i] = run.transverse_error_final
-        lpm = run.last_period_max
-        self._has_lpm[i] = lpm is not None
-        self._t["last_period_max"][i] = lpm if lpm is not None else (math.nan,) * 3
+        for k in self._OPTIONAL:
+            value = getattr(run, k)
+            self._has[k][i] = value is not None
+            self._t[k][i] = value if value is not None else (math.nan,) * 3
         self._rolled[i] = run.rolled_one_way
         self._status[i] = self._code(run.status)
         self._verdict[i] = self._code(run.verdict)
@@ -224,10 +238,10 @@ class RunTable(Sequence[RobustnessRun]):
         o = np.argsort(self._index[: self._n], kind="stable")
         n = self._n
         self._index[:n] = self._index[:n][o]
-        for d in (self._f, self._t):
+        for d in (self._f, self._t, self._has):
             for v in d.values():
                 v[:n] = v[:n][o]
-        for name in ("_rolled", "_has_lpm", "_status", "_verdict"):
+        for name in ("_rolled", "_status", "_verdict"):
             a = getattr(self, name)
             a[:n] = a[:n][o]
         self._sorted = True
@@ -251,7 +265,8 @@ class RunTable(Sequence[RobustnessRun]):
             transverse_error_final=triple("transverse_error_final"),
             mu_required=float(self._f["mu_required"][i]),
             verdict=self._names[self._verdict[i]],
-            last_period_max=triple("last_period_max") if self._has_lpm[i] else None,
+            last_period_max=triple("last_period_max") if self._has["last_period_max"][i] else None,
+            hold_limits=triple("hold_limits") if self._has["hold_limits"][i] else None,
         )
 
     @overload
@@ -369,6 +384,12 @@ class RobustnessResult:
             out["lost"] = len(self.lost)
         return out
 
+    def hold_factor(self) -> HoldFactor:
+        """``k99``, ``k50`` and their parts (:mod:`butterfly_robot.simulation.hold`);
+        lost runs count as never within the tolerances."""
+        never = [(math.inf, math.inf, math.inf)] * len(self.lost)
+        return hold_factor([r.hold_ratios() for r in self.runs] + never)
+
     def failures(self) -> dict[str, int]:
         """Runs that did not hold the orbit, by verdict."""
         return {v: n for v, n in self.verdicts().items() if v != "held"}
@@ -380,6 +401,7 @@ class RobustnessResult:
             "lost": [asdict(t) for t in self.lost],
             "verdicts": self.verdicts(),
             "failures": self.failures(),
+            "hold_factor": self.hold_factor().to_dict(),
             "final_transverse_error_percentiles": self.final_error_percentiles(),
             "mu_required_p99": float(np.percentile(self.table.column("mu_required"), 99))
             if len(self.runs)
@@ -444,8 +466,10 @@ def _one_run(
     config_json: str, spec_dict: dict[str, Any], index: int, draws: list[float], seed: int
 ) -> RobustnessRun:
     from butterfly_robot.config import RobotConfig
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options, simulate_closed_loop
-    from butterfly_robot.simulation.simulator import SimulationOptions, on_constraint, simulate
+    from butterfly_robot.loop import Mismatch, loop_options
+    from butterfly_robot.planning.reduced import on_constraint
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
+    from butterfly_robot.simulation.simulator import SimulationOptions, simulate
 
     spec = RobustnessSpec(**spec_dict)
     cfg = RobotConfig.from_dict(json.loads(config_json))
@@ -503,6 +527,7 @@ def _one_run(
         mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
         verdict=verdict.verdict,
         last_period_max=verdict.last_period_max,
+        hold_limits=verdict.limits,
     )
 
 
@@ -540,7 +565,7 @@ def run_robustness(
 def check_study(config: Any, spec: RobustnessSpec) -> None:
     """Refuse, before any run starts, what every run would refuse (a loop too long for
     its ticks or samples, a bad ``[loop]`` table): one message, not one per run."""
-    from butterfly_robot.simulation.closed_loop import Mismatch, loop_options
+    from butterfly_robot.loop import Mismatch, loop_options
     from butterfly_robot.simulation.simulator import SimulationOptions
 
     if spec.loop == "continuous":
