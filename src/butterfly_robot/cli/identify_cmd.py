@@ -63,23 +63,45 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if args.export:
             save_config(res.config(cfg), args.export)
         return 0
-    print(f"{'parameter':<18} {'config':>12} {'identified':>12} {'std. error':>11}  unit")
+    print(
+        f"{'parameter':<18} {'config':>12} {'estimate':>12} {'std. error':>11}  "
+        f"{'identified':<10} unit"
+    )
     for name, e in res.estimates.items():
         if not e.free:
             continue
-        if e.value is None:
-            print(f"{name:<18} {e.config_value:>12.5g} {'n/a':>12} {'':>11}  {e.unit}  ({e.note})")
-            continue
+        est = f"{e.estimate:>12.5g}" if e.estimate is not None else f"{'n/a':>12}"
         se = f"{e.stderr:.2g}" if e.stderr is not None else ""
-        print(f"{name:<18} {e.config_value:>12.5g} {e.value:>12.5g} {se:>11}  {e.unit}")
-    if res.ball_inertia_ratio is not None:
-        print(f"J_b / (m r^2) = {res.ball_inertia_ratio:.4g} (what the ball row sees)")
+        ok = "yes" if e.identified else "no"
+        print(f"{name:<18} {e.config_value:>12.5g} {est} {se:>11}  {ok:<10} {e.unit}")
+    for name, e in res.estimates.items():
+        if e.free and not e.identified:
+            print(f"  {name}: not identified, kept at the config: {e.reason}")
+    if res.ratio is not None:
+        rt = res.ratio
+        se = f" +- {rt.stderr:.2g}" if rt.stderr is not None else ""
+        ok = "" if rt.identified else f" (not identified: {rt.reason})"
+        print(f"J_b / (m r^2) = {rt.estimate:.4g}{se} (what the ball row sees){ok}")
+        print(f"scale of (m, J_b): {res.scale}")
     before, after = res.residual_rms["before"], res.residual_rms["after"]
+    cb, ca = res.correlation["before"], res.correlation["after"]
     print(
-        f"residual rms, frame row: {before[0]:.3g} -> {after[0]:.3g} N m s; ball row: "
-        f"{before[1]:.3g} -> {after[1]:.3g} N m s (config -> identified)"
+        f"frame row: residual rms {before[0]:.3g} -> {after[0]:.3g} N m s, correlation "
+        f"{cb[0]:.4f} -> {ca[0]:.4f}; ball row (per unit mass): {before[1]:.3g} -> "
+        f"{after[1]:.3g}, correlation {cb[1]:.4f} -> {ca[1]:.4f} (config -> identified)"
     )
-    print(f"samples used: {res.used} intervals; dropped: {res.dropped}")
+    print(
+        f"intervals used: {res.used['frame_row']} frame rows, {res.used['ball_row']} ball rows; "
+        f"dropped: {res.dropped}"
+    )
+    for log in res.logs:
+        wf, wb = log["weight_frame_row"], log["weight_ball_row"]
+        print(
+            f"  {log['source']} ({log['kind']}): frame rows {log['frame_rows_used']} "
+            f"(share {log['share_frame_row']:.0%}), ball rows {log['ball_rows_used']} "
+            f"(share {log['share_ball_row']:.0%}), outliers {log['outliers']}, weights "
+            f"{'-' if wf is None else f'{wf:.3g}'} / {'-' if wb is None else f'{wb:.3g}'}"
+        )
     for log in res.logs:
         if log["malformed_lines"]:
             print(
@@ -91,7 +113,11 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     if args.export:
         # After the table: a config the estimates cannot make is refused, with the numbers shown.
         save_config(res.config(cfg), args.export)
-        print(f"wrote {args.export}")
+        kept = [n for n, e in res.estimates.items() if e.free and not e.identified]
+        print(
+            f"wrote {args.export}"
+            + (f" (kept at the config, not identified: {', '.join(kept)})" if kept else "")
+        )
     return 0
 
 

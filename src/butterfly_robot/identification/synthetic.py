@@ -101,14 +101,16 @@ class SyntheticTruth:
     camera_latency: float = 0.008
     camera_noise: float = 0.5e-3
     encoder_counts: int = 8192
+    #: The ball's mass, relative (its inertia scales with it: the same ball, heavier).
+    ball_mass: float = 0.0
 
     def values(self, config: Any) -> dict[str, float]:
         """The true parameters, by the names of :data:`.fit.PARAMETERS`."""
         p = config.params
         return {
             "frame_inertia": p.frame_inertia * (1 + self.frame_inertia),
-            "ball_mass": p.ball.mass,
-            "ball_inertia": p.ball.inertia * (1 + self.ball_inertia),
+            "ball_mass": p.ball.mass * (1 + self.ball_mass),
+            "ball_inertia": p.ball.inertia * (1 + self.ball_mass) * (1 + self.ball_inertia),
             "coulomb_forward": self.coulomb_forward,
             "coulomb_backward": self.coulomb_backward,
             "viscous": self.viscous,
@@ -159,7 +161,7 @@ def synthetic_log_set(
             realistic=True,
             duration=duration,
             record_measurements=True,
-            mismatch=Mismatch(0.0, tr.frame_inertia, 0.0, tr.ball_inertia),
+            mismatch=Mismatch(tr.ball_mass, tr.frame_inertia, 0.0, tr.ball_inertia),
             coulomb=tr.coulomb_forward,
             coulomb_backward=tr.coulomb_backward,
             viscous=tr.viscous,
