@@ -1110,7 +1110,7 @@ def identify(
             note = "from the ball row's ratio and the " + (
                 "frame row's ball mass" if 1 in plan.frame else "config's ball mass"
             )
-        if j == 0 and scale == "config" and 1 in free_ls and 1 not in plan.frame and has1:
+        if j == 0 and first_mass is not None:
             note = "with the ball mass at the config (the frame row does not separate them)"
         if not why and value is None:
             why = "not estimated from these logs"
