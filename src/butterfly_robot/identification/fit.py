@@ -3,7 +3,8 @@
 Pipeline, per log (``docs/identification.md``):
 
 1. ``theta`` (encoder) and the torque on a uniform tick grid; the torque applied over a
-   tick is held (zero-order hold).
+   tick is held (zero-order hold), so its value at a tick is the mean of the two
+   neighbouring commands.
 2. ``varphi`` from the camera: each frame's world position rotated into the frame with
    ``theta`` at its capture time (arrival minus the camera latency), interpolated onto
    the tick grid. A position at the axle (``x = y = 0``: what a loop prints when it sees
@@ -91,8 +92,11 @@ REL_SE_BOUND = 0.10
 LATENCY_SE_BOUND = 0.002
 #: The fit may not lower a row's correlation with the data by more than this.
 CORRELATION_TOL = 0.002
-#: The reported interval is the estimate +- this many standard errors.
-INTERVAL_SIGMAS = 2.0
+#: The reported interval is the estimate +- this many standard errors. Three, not two:
+#: in closed loop the camera's noise reaches the torque through the controller, a bias
+#: no error above sees (the ball mass 2.7 standard errors high on the synthetic truth
+#: of docs/identification.md).
+INTERVAL_SIGMAS = 3.0
 #: The consistency check fits again on intervals this many times longer (step 8).
 CONSISTENCY_FACTOR = 2.0
 #: A camera position closer than this to the axle (m) is no ball seen (a loop prints
@@ -409,8 +413,14 @@ def _prepare(
             "consistency check's); record longer"
         )
     theta = np.interp(grid, t, run.theta)
-    # Zero-order hold: the torque u_k acts over [t_k, t_k+1).
-    u = run.torque[np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)]
+    # Zero-order hold: the torque u_k acts over [t_k, t_k+1). The integrals are sums over
+    # the grid points (trapezoids), so the value at a point is the mean of the two holds
+    # that meet there: then each hold is weighted by psi at its middle, as it acts. (The
+    # held value itself would shift the torque by half a tick, which moves the ball mass
+    # by about 2 % on the synthetic truth of docs/identification.md.)
+    held = run.torque[np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)]
+    u = held.copy()
+    u[1:] = 0.5 * (held[1:] + held[:-1])
     th, th_d = _savgol(theta, dt, s.window_s, s)
     x_all, y_all = run.camera_x, run.camera_y
     cam = np.isfinite(x_all) & np.isfinite(y_all)
