@@ -1,6 +1,7 @@
 """Write a synthetic log set for `butterfly-robot identify`, and print the truth.
 
     python examples/identify_synthetic.py logs [--sigma-acc S]
+    python examples/identify_synthetic.py logs_slow --slow-second-robot
 
 The robot behind the logs differs from examples/recommended_defaults.toml: frame
 inertia +20 %, ball inertia -20 % (a ball with less of its mass at the shell), axle
@@ -11,6 +12,13 @@ it) and a frame-only speed run of 16 s; the logs carry no capture times.
 ``--sigma-acc`` sets the observer's model uncertainty of the rolling runs (rad/s^2):
 below 0.03 the loop loses this robot, which its model misses by 20 %, within 5 s,
 and the logs end there.
+
+``--slow-second-robot`` writes instead one 30 s closed-loop run of
+examples/second_robot.toml rolling slowly (the default VHC launched at 3.7 rad/s: about
+1.6 rad/s on average, the frame slower than 0.1 rad/s twice a revolution), whose plant
+has a ball 10 % heavier, frame inertia +5 %, ball inertia -5 % (relative to the heavier
+ball), Coulomb friction 2.0 / 3.4 mN m and viscous 6.6e-5 N m s: the regime of that
+robot's real recording.
 """
 
 import argparse
@@ -23,6 +31,34 @@ from butterfly_robot.io import write_folder
 from butterfly_robot.logs import write_csv_log, write_kv_log
 
 CONFIG = Path(__file__).with_name("recommended_defaults.toml")
+SECOND = Path(__file__).with_name("second_robot.toml")
+SLOW_TRUTH = SyntheticTruth(
+    ball_mass=0.1,
+    frame_inertia=0.05,
+    ball_inertia=-0.05,
+    coulomb_forward=2.0e-3,
+    coulomb_backward=3.4e-3,
+    viscous=6.6e-5,
+)
+
+
+def slow_second_robot(out: str) -> None:
+    from dataclasses import replace
+
+    cfg = load_config(SECOND)
+    cfg = replace(cfg, launch=replace(cfg.launch, varphi_dot=3.7))
+    (run,) = synthetic_log_set(
+        cfg, SLOW_TRUTH, duration=30.0, frame_only_dwell=0.0, directions=(1.0,)
+    )
+    write_folder(
+        Path(out), lambda folder: write_csv_log(run, folder / "rolling_slow.csv"), force=False
+    )
+    print(
+        json.dumps(
+            {"truth": SLOW_TRUTH.values(cfg), "rolling_s": float(run.t[-1] - run.t[0])},
+            indent=1,
+        )
+    )
 
 
 def main(out: str, sigma_acc: float | None = None) -> None:
@@ -52,5 +88,9 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", nargs="?", default="logs")
     ap.add_argument("--sigma-acc", type=float, metavar="S")
+    ap.add_argument("--slow-second-robot", action="store_true")
     a = ap.parse_args()
-    main(a.out, a.sigma_acc)
+    if a.slow_second_robot:
+        slow_second_robot(a.out)
+    else:
+        main(a.out, a.sigma_acc)

@@ -85,11 +85,18 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         print(f"scale of (m, J_b): {res.scale}")
     before, after = res.residual_rms["before"], res.residual_rms["after"]
     cb, ca = res.correlation["before"], res.correlation["after"]
-    print(
-        f"frame row: residual rms {before[0]:.3g} -> {after[0]:.3g} N m s, correlation "
-        f"{cb[0]:.4f} -> {ca[0]:.4f}; ball row (per unit mass): {before[1]:.3g} -> "
-        f"{after[1]:.3g}, correlation {cb[1]:.4f} -> {ca[1]:.4f} (config -> identified)"
-    )
+    rows_text = []
+    if res.used["frame_row"]:
+        rows_text.append(
+            f"frame row: residual rms {before[0]:.3g} -> {after[0]:.3g} N m s, correlation "
+            f"{cb[0]:.4f} -> {ca[0]:.4f}"
+        )
+    if res.used["ball_row"]:
+        rows_text.append(
+            f"ball row (per unit mass): residual rms {before[1]:.3g} -> {after[1]:.3g}, "
+            f"correlation {cb[1]:.4f} -> {ca[1]:.4f}"
+        )
+    print("; ".join(rows_text) + " (config -> identified)")
     print(
         f"intervals used: {res.used['frame_row']} frame rows, {res.used['ball_row']} ball rows; "
         f"dropped: {res.dropped}"
