@@ -40,7 +40,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         cfg,
         free=free,
         rows=rows,
-        settings=IdentifySettings(bootstrap=args.bootstrap),
+        settings=IdentifySettings(
+            bootstrap=args.bootstrap, allow_negative_viscous=args.allow_negative_viscous
+        ),
         progress=None if quiet else (lambda m: print(f"identify: {m}", file=sys.stderr)),
     )
     if args.out:
@@ -178,6 +180,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         "--force",
         action="store_true",
         help="replace DIR if this package wrote it (never other files)",
+    )
+    p.add_argument(
+        "--allow-negative-viscous",
+        action="store_true",
+        help="accept a negative viscous friction as identified (not physical for an axle; "
+        "by default it is reported but not identified)",
     )
     p.add_argument("--progress", action="store_true", help="progress on stderr with --json")
     p.set_defaults(func=_cmd_identify)

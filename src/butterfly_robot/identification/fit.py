@@ -657,9 +657,12 @@ def _fit(
         ym, yj = a2[ok2, 1], r**2 * a2[ok2, 2]
         ww = w2[ok2] ** 2
         den = float(np.sum(ww * yj * yj))
-        k = -float(np.sum(ww * ym * yj)) / den
-        e = ym + k * yj
-        k_lin = math.sqrt(float(np.sum(ww * e * e)) / max(len(e) - 1, 1) / den)
+        if den > 0:
+            k = -float(np.sum(ww * ym * yj)) / den
+            e = ym + k * yj
+            k_lin = math.sqrt(float(np.sum(ww * e * e)) / max(len(e) - 1, 1) / den)
+        else:  # a resample without ball rows
+            k = math.nan
         if plan.m_ratio:
             p[1] = p[2] / (k * r**2)
             lin[1] = abs(p[1]) * k_lin / abs(k)
