@@ -162,7 +162,9 @@ def test_negative_viscous_friction_is_not_identified():
         settings=IdentifySettings(bootstrap=20, allow_negative_viscous=True),
     )
     assert res.estimates["viscous"].identified
-    assert res.config(cfg).loop["viscous_friction_Nms"] == res.estimates["viscous"].value
+    # The realistic loop takes no negative viscous friction: the export says so.
+    with pytest.raises(ValueError, match=r"viscous friction is .* negative"):
+        res.config(cfg)
 
 
 def test_what_the_data_cannot_see_is_not_a_number():

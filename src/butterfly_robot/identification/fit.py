@@ -311,6 +311,12 @@ class IdentificationResult:
             est = self.estimates[name]
             return est.value if est.free and est.identified else None
 
+        if (v := val("viscous")) is not None and v < 0:
+            raise ValueError(
+                f"the identified viscous friction is {v:.4g} N m s, negative (accepted by "
+                "allow_negative_viscous); the realistic loop takes only values >= 0 "
+                "([loop] viscous_friction_Nms): leave viscous out of --free to export"
+            )
         if (v := val("ball_mass")) is not None:
             doc["ball"]["mass"] = v
         if (v := val("ball_inertia")) is not None:
