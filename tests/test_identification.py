@@ -211,6 +211,17 @@ def test_a_log_too_short_is_named_with_the_minimum(n, tmp_path):
     assert main(["identify", "--config", str(SECOND), "--log", str(path)]) == 2
 
 
+def test_a_log_that_never_moves_is_named():
+    """Long enough, but the frame never turns and no ball is seen: no interval is usable,
+    and the message says why instead of a least-squares error."""
+    n = 3000
+    t = np.arange(n) * 1e-3
+    nan = np.full(n, math.nan)
+    still = RecordedRun(t, np.zeros(n), np.zeros(n), nan, nan.copy(), nan.copy(), source="still")
+    with pytest.raises(LogError, match=r"no interval of the logs is usable.*slower than 0\.1"):
+        identify([still], load_config(SECOND), settings=QUICK)
+
+
 @pytest.fixture(scope="module")
 def log_set():
     cfg = load_config(CONFIG)
