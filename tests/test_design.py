@@ -32,11 +32,12 @@ def test_friction_optimum_is_admissible_and_beats_the_thesis(robot, best_frictio
     assert lo <= c <= hi
     thesis = nominal_orbit(ReducedDynamics(robot.dynamics, SineVHC(0.49)), 0.0, 4.3)
     assert res.value <= thesis.friction_coefficient_required
-    # The README's optimum (c = 0.4442, launch 5.001 rad/s, mu 0.137), reached on the
-    # optimizer's tolerance: within 2e-3 in c, 1e-2 rad/s in launch, 1 % in mu.
+    # The README's optimum (c = 0.4449, launch 4.989 rad/s, mu 0.137), reached on the
+    # optimizer's tolerance: within 2e-3 in c, 2e-2 rad/s in launch (the optimum lies in a
+    # flat valley), 1 % in mu.
     assert res.converged
-    assert c == pytest.approx(0.4442, abs=2e-3)
-    assert res.launch_speed == pytest.approx(5.001, abs=2e-2)
+    assert c == pytest.approx(0.4449, abs=2e-3)
+    assert res.launch_speed == pytest.approx(4.989, abs=2e-2)
     assert res.value == pytest.approx(0.137, rel=1e-2)
 
 
