@@ -199,21 +199,60 @@ def plan_message(robot, c):
 
 
 def test_orbit_matches_full_model_feedforward_simulation(reduced):
-    """u, F_n, F_s on the orbit equal those of the full model driven by the feed-forward."""
+    """u, F_n, F_s on the orbit (the reduced dynamics' quadrature and the package's force
+    expressions) equal those of an independent route: the hand-written reference model
+    (``perf/reference.py``: its own geometry, dynamics and feed-forward) integrated from
+    the launch, its torque from its own feed-forward, and its forces from Newton's law
+    for the ball, ``m a + m g_vec = F_n Pi n + F_s Pi tau``, with ``a`` the 8th-order
+    second difference of its world position (tests/test_contact_forces.py, whose error
+    bound at this step is about 1e-8 N). 1e-6 of the largest value covers the orbit's
+    own quadrature."""
+    from test_contact_forces import D2, OFFSETS, butterfly_frames, rotate
+
+    from butterfly_robot.perf import load_reference
+
+    ref = load_reference()
+    assert reduced.vhc.c == ref.C_VHC
     orbit = nominal_orbit(reduced, 0.0, 4.3)
-    d = reduced.dynamics
-    xi0 = d.to_internal(orbit.states[0])
-
-    def rhs(t, xi):
-        u = float(reduced.feedforward_internal(xi))
-        return np.asarray(d.f_xi_dot(xi, u)).ravel()
-
-    sol = solve_ivp(
-        rhs, (0, orbit.period), xi0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=orbit.t
+    # Integrated forwards from the launch and backwards too, so the differences reach around t = 0.
+    back = solve_ivp(
+        ref.rhs,
+        (0.0, -0.01),
+        ref.launch(4.3),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        dense_output=True,
     )
-    xi = sol.y.T
-    u = reduced.feedforward_internal(xi)
-    fn, fs = d.constraint_forces(d.to_public(xi), u)
+    sol = solve_ivp(
+        ref.rhs,
+        (0.0, orbit.period + 0.01),
+        ref.launch(4.3),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        dense_output=True,
+    )
+
+    def state(t):
+        t = np.asarray(t, dtype=float)
+        return np.where(
+            (t >= 0)[:, None], sol.sol(np.maximum(t, 0)).T, back.sol(np.minimum(t, 0)).T
+        )
+
+    t = orbit.t
+    xi = state(t)
+    u = np.array([ref.feedforward(x) for x in xi])
+    h = 1e-3
+    pos = []
+    for k in OFFSETS:
+        x = state(t + k * h)
+        pos.append(rotate(x[:, 0], butterfly_frames(x[:, 1], ref.A, ref.B, ref.R)[0]))
+    accel = np.tensordot(D2, np.stack(pos), axes=(0, 0)) / h**2
+    contact = ref.M_BALL * (accel + np.array([0.0, ref.GRAV]))
+    _, tau, n, _ = butterfly_frames(xi[:, 1], ref.A, ref.B, ref.R)
+    fn = np.sum(contact * rotate(xi[:, 0], n), axis=1)
+    fs = np.sum(contact * rotate(xi[:, 0], tau), axis=1)
     np.testing.assert_allclose(u, orbit.u, atol=1e-6 * np.max(np.abs(orbit.u)))
     np.testing.assert_allclose(fn, orbit.normal_force, atol=1e-6 * np.max(orbit.normal_force))
     np.testing.assert_allclose(fs, orbit.friction_force, atol=1e-6 * np.max(orbit.normal_force))
