@@ -182,21 +182,35 @@ def test_latency_replay_beats_ignoring_the_delay(robot):
 @pytest.mark.slow
 def test_robustness_small_study():
     """Four realistic runs of 5 s on the robust orbit: each completes rolling one way,
-    without slip or loss of contact. Whether they hold the orbit is the verdict's call:
-    under 5 % mismatch and axle friction the proportional feedback leaves a standing
-    error (`completed_not_held`), which the README reports."""
+    without slip or loss of contact, and each verdict is the rule applied to the run's
+    own last-period maxima: `held` exactly when |y| <= 0.01 rad, |y_dot| <= 0.1 rad/s and
+    |I| <= 2 % of the orbit's largest varphi_dot^2 (from `plan`'s refined extremes:
+    7.5^2, the launch speed at the centre varphi = 0), else `completed_not_held`."""
     from butterfly_robot import load_config
+    from butterfly_robot.planning import plan
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     res = run_robustness(cfg, RobustnessSpec(runs=4, seed=1, duration=5.0))
     assert len(res.runs) == 4
-    assert set(res.verdicts()) <= {"held", "completed_not_held"}, res.summary()
     assert all(r.status == "completed" and r.rolled_one_way for r in res.runs)
+    top = plan(cfg).orbit.summary()["varphi_dot_max_rad_s"]
+    assert top == pytest.approx(7.5, rel=1e-9)
+    limits = (0.01, 0.1, 0.02 * top**2)
+    for r in res.runs:
+        within = all(
+            v <= lim * (1 + 1e-9) for v, lim in zip(r.last_period_max, limits, strict=True)
+        )
+        assert r.verdict == ("held" if within else "completed_not_held"), r
 
 
 @pytest.mark.slow
 def test_robustness_study():
+    """20 realistic runs of 20 s on the robust orbit (launch errors +-0.02 rad and +-2 %,
+    +-5 % mismatch): at most one does not roll on, and the number held is within three
+    standard deviations of the held rate measured on 200 other runs of the same study
+    (seed 2: 115 of 200, 57.5 %, none slipped or rolled back; binomial, n = 20: 11.5 +-
+    2.2), so a study that holds every run or none fails."""
     from butterfly_robot import load_config
     from butterfly_robot.simulation.robustness import RobustnessSpec, run_robustness
 
@@ -205,6 +219,8 @@ def test_robustness_study():
     assert len(res.runs) == 20
     rolled_on = sum(v for k, v in res.verdicts().items() if k in ("held", "completed_not_held"))
     assert rolled_on >= 19, res.summary()
+    held = res.verdicts().get("held", 0)
+    assert 5 <= held <= 18, res.summary()
 
 
 def test_config_loop_and_control_tables(tmp_path):
