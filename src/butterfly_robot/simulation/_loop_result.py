@@ -17,7 +17,7 @@ from butterfly_robot.loop import LoopOptions
 from butterfly_robot.model.parameters import RobotParameters
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.simulation._realistic_native import LoopRun
-from butterfly_robot.simulation.results import Event, SimulationResult
+from butterfly_robot.simulation.results import Event, SimulationResult, TickSamples
 from butterfly_robot.simulation.simulator import _params_dict
 
 FloatArray = NDArray[np.float64]
@@ -88,6 +88,22 @@ def loop_result(
         # The loop only: neither its library's generation nor the compilation.
         wall_time=run.wall_time,
         metadata=meta,
+        ticks=_tick_samples(run),
+    )
+
+
+def _tick_samples(run: LoopRun) -> TickSamples:
+    """The run's per-tick samples, states public (``varphi`` in place of ``phi``)."""
+    tick = run.tick
+    states = np.array(tick["xi"], dtype=float).reshape(-1, 4)
+    states[:, 1] = tick["varphi"]
+    return TickSamples(
+        t=np.array(tick["t"], dtype=float),
+        states=states,
+        u=np.array(tick["u"], dtype=float),
+        normal_force=np.array(tick["fn"], dtype=float),
+        friction_force=np.array(tick["fs"], dtype=float),
+        friction_need=float(run.friction_need),
     )
 
 

@@ -70,8 +70,9 @@ class PlantFunctions:
         torque ``u`` (N m) held, axle friction included.
     out : casadi.Function
         ``(F_n, F_s, E, varphi, ball_world) = out(xi, u, p)``: contact forces (N) with
-        the forward dynamics at torque ``u`` (friction not added, as the loop has always
-        checked them), energy (J), ball-centre angle (rad), ball centre in world axes (m).
+        the forward dynamics under every torque the frame feels, the motor's ``u`` plus
+        the axle friction at ``xi`` (as ``step`` applies it), energy (J), ball-centre
+        angle (rad), ball centre in world axes (m).
     geometry : casadi.Function
         ``(g, g', kappa_f) = geometry(phi, p)`` (row vector ``phi``).
     """
@@ -155,10 +156,9 @@ def _build(shape: Any, gravity: float, h: float, substeps: int, smoothing: float
     x_next = rk4_expression(lambda x, v: f(x, v, p), xi, u, h, substeps, friction)
     step = sx_function("plant_step", [xi, u, p], [x_next])
     geo = s.geo
-    out = sx_function(
-        "plant_out",
-        [xi, u, p],
-        [s.normal_force, s.friction_force, s.energy, geo.g, s.world_pos],
-    )
+    # The forces under the torque the frame feels: the motor's and the axle's friction.
+    felt = u + friction(xi)
+    forces = [ca.substitute(f, u, felt) for f in (s.normal_force, s.friction_force)]
+    out = sx_function("plant_out", [xi, u, p], [*forces, s.energy, geo.g, s.world_pos])
     geometry = sx_function("plant_geometry", [geo.phi, p], [geo.g, geo.g_prime, geo.kappa_f])
     return PlantFunctions(step, out, geometry, float(h), int(substeps))

@@ -43,12 +43,14 @@ def run_python(
     p_plant: FloatArray,
     rng: np.random.Generator,
     direction: float,
+    dense_from: int,
     *,
     compiled: bool,
     mismatched: bool,
 ) -> LoopRun:
     """The run stepped in Python, tick by tick: the compiled loop's reference, and the
-    loop without a compiler, without a camera or with a wrapped exported controller."""
+    loop without a compiler, without a camera or with a wrapped exported controller.
+    Every tick from ``dense_from`` on is stored too (:class:`LoopRun`)."""
     nominal = robot.dynamics
     h = 1.0 / opts.control_rate
     n_steps = round(opts.duration * opts.control_rate)
@@ -99,6 +101,8 @@ def run_python(
     pending: list[tuple[int, int, FloatArray, float]] = []
     every = max(1, round(opts.sample_dt * opts.control_rate))
     rec = _Recorder()
+    dense = _Recorder()
+    friction_need = 0.0
     log = _MeasurementLog(n_steps + 1) if opts.record_measurements else None
     result, event_t, event_state = "completed", math.nan, (math.nan,) * 4
     u = 0.0
@@ -115,8 +119,16 @@ def run_python(
         out = f_out(xi, u)
         fn, fs, energy, varphi = (float(o[0]) for o in out[:4])
         pos = np.asarray(out[4]).ravel()
+        if not fn > 0:
+            friction_need = math.inf
+        else:
+            ratio = abs(fs) / fn
+            if ratio > friction_need:
+                friction_need = ratio
         if k % every == 0 or k == n_steps:
             rec.add(t, xi, varphi, u, fn, fs, energy)
+        if k >= dense_from:
+            dense.add(t, xi, varphi, u, fn, fs, energy)
         if k > 0:
             lost = opts.check_contact and fn <= 0
             slip = opts.mu is not None and abs(fs) > opts.mu * fn
@@ -197,6 +209,8 @@ def run_python(
         energy=np.array(rec.energy),
         log=None if log is None else log.arrays(),
         wall_time=time.perf_counter() - start,
+        tick=dense.tick_arrays(),
+        friction_need=friction_need,
     )
 
 
@@ -235,6 +249,17 @@ class _Recorder:
         self.fn.append(fn)
         self.fs.append(fs)
         self.energy.append(e)
+
+    def tick_arrays(self) -> dict[str, FloatArray]:
+        """The series as :attr:`LoopRun.tick` holds them."""
+        return {
+            "t": np.array(self.t, dtype=float),
+            "xi": np.array(self.xi, dtype=float).reshape(-1, 4),
+            "varphi": np.array(self.varphi, dtype=float),
+            "u": np.array(self.u, dtype=float),
+            "fn": np.array(self.fn, dtype=float),
+            "fs": np.array(self.fs, dtype=float),
+        }
 
 
 class _MeasurementLog:

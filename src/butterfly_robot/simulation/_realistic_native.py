@@ -47,6 +47,8 @@ ERRORS = {
 UNLIMITED = 1e300
 
 _SOURCE = Path(__file__).parent / "c" / "realistic_loop.c"
+#: The series stored at every tick from ``dense_from`` on (``xi``: 4 per row).
+TICK_SERIES = ("t", "xi", "varphi", "u", "fn", "fs")
 _DP = ctypes.POINTER(ctypes.c_double)
 
 
@@ -54,6 +56,7 @@ class _Config(ctypes.Structure):
     _fields_ = [
         ("n_steps", ctypes.c_long),
         ("every", ctypes.c_long),
+        ("dense_from", ctypes.c_long),
         ("latency_steps", ctypes.c_long),
         ("h", ctypes.c_double),
         ("enc_q", ctypes.c_double),
@@ -71,6 +74,9 @@ class _Record(ctypes.Structure):
         ("n", ctypes.c_long),
         *((name, _DP) for name in ("t", "xi", "varphi", "u", "fn", "fs", "energy")),
         *((name, _DP) for name in ("log_t", "log_theta", "log_counts", "log_u", "log_cam")),
+        ("d_capacity", ctypes.c_long),
+        ("d_n", ctypes.c_long),
+        *(("d_" + name, _DP) for name in TICK_SERIES),
     ]
 
 
@@ -79,7 +85,11 @@ class LoopRun:
     """What one run of the loop returns, compiled or stepped in Python: the stored
     series, how it ended (``result``; ``event_*`` NaN when completed), with
     ``record_measurements`` the per-tick log (NaN where not reached), and the loop's
-    wall time (s, without building, loading or compiling anything)."""
+    wall time (s, without building, loading or compiling anything).
+
+    ``tick`` holds the series of every tick from the run's ``dense_from`` on (keys
+    ``t, xi, varphi, u, fn, fs``; empty if the run ended before), ``friction_need`` the
+    largest ``|F_s| / F_n`` over every tick of the run (``inf`` once ``F_n <= 0``)."""
 
     result: str
     ticks: int
@@ -96,6 +106,8 @@ class LoopRun:
     energy: FloatArray
     log: dict[str, FloatArray] | None
     wall_time: float
+    tick: dict[str, FloatArray]
+    friction_need: float
 
 
 def package_controller_files(robot: Any, controller: Any, opts: Any) -> dict[str, bytes]:
@@ -180,10 +192,11 @@ class NativeLoop:
         opts: Any,
         rng: np.random.Generator,
         direction: float,
+        dense_from: int,
         tick: Callable[[int, int], None] | None = None,
     ) -> LoopRun:
-        """One run with the loop options ``opts``; ``tick(k, n_steps)`` between chunks
-        (progress, Ctrl-C)."""
+        """One run with the loop options ``opts``, every tick stored from tick
+        ``dense_from`` on; ``tick(k, n_steps)`` between chunks (progress, Ctrl-C)."""
         rate = float(opts.control_rate)
         h = 1.0 / rate
         n_steps = round(opts.duration * rate)
@@ -197,6 +210,7 @@ class NativeLoop:
         cfg = _Config(
             n_steps=n_steps,
             every=every,
+            dense_from=dense_from,
             latency_steps=latency,
             h=h,
             enc_q=2 * math.pi / opts.encoder_counts,
@@ -213,10 +227,14 @@ class NativeLoop:
         cap = n_steps // every + 3
         series = {k: np.zeros(cap) for k in ("t", "varphi", "u", "fn", "fs", "energy")}
         xi_rows = np.zeros((cap, 4))
-        rec = _Record(capacity=cap, n=0)
+        d_cap = max(0, n_steps + 1 - max(0, dense_from))
+        dense = {k: np.zeros((d_cap, 4) if k == "xi" else d_cap) for k in TICK_SERIES}
+        rec = _Record(capacity=cap, n=0, d_capacity=d_cap, d_n=0)
         rec.xi = xi_rows.ctypes.data_as(_DP)
         for k, arr in series.items():
             setattr(rec, k, arr.ctypes.data_as(_DP))
+        for k, arr in dense.items():
+            setattr(rec, "d_" + k, arr.ctypes.data_as(_DP))
         log: dict[str, FloatArray] | None = None
         if opts.record_measurements:
             log = {k: np.full(n_steps + 1, math.nan) for k in ("t", "theta", "counts", "u")}
@@ -250,6 +268,7 @@ class NativeLoop:
         k_end, event_t = ctypes.c_long(), ctypes.c_double()
         event_state = np.zeros(4)
         rolled, seen = ctypes.c_int(), ctypes.c_int()
+        need = ctypes.c_double()
         self._lib.bfr_sim_outcome(
             sim,
             ctypes.byref(k_end),
@@ -257,8 +276,9 @@ class NativeLoop:
             event_state.ctypes.data_as(_DP),
             ctypes.byref(rolled),
             ctypes.byref(seen),
+            ctypes.byref(need),
         )
-        n = rec.n
+        n, d_n = rec.n, rec.d_n
         return LoopRun(
             result=RESULTS[rc],
             ticks=int(k_end.value),
@@ -280,6 +300,8 @@ class NativeLoop:
             energy=series["energy"][:n].copy(),
             log=log,
             wall_time=wall,
+            tick={k: arr[:d_n].copy() for k, arr in dense.items()},
+            friction_need=float(need.value),
         )
 
 

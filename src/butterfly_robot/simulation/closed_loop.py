@@ -6,7 +6,12 @@ The plant is integrated with RK4 (one step per control period) under zero-order
 hold. Camera frames are time-stamped on the controller's clock: a capture happens at
 the first control tick at or after ``n / camera_rate``, so frames come every 8 or 9 ms
 and on average at 120 Hz. Contact and slip are checked at every control tick (1 ms
-resolution), not by root finding.
+resolution), not by root finding. The run's samples are stored every ``sample_dt``
+and, over its end (:data:`TICK_TAIL_PERIODS` periods of the nominal orbit), at every
+tick, so that the verdict judges the last period on what the robot did at every tick
+(:class:`~butterfly_robot.simulation.results.TickSamples`); the friction need is the
+largest ``|F_s| / F_n`` of every tick. The forces are those under every torque the
+frame feels, the motor's and the axle friction's.
 
 What changes together lives together: this module prepares the plant and chooses the
 route (the whole loop compiled, :mod:`._realistic_native`, with the package's controller
@@ -48,6 +53,21 @@ FloatArray = NDArray[np.float64]
 PLANT_SUBSTEPS = 1
 #: Smoothing velocity of the Coulomb friction model (rad/s).
 FRICTION_SMOOTHING = 1e-2
+#: Periods of the nominal orbit (in time) at the end of a run stored at every tick: the
+#: verdict judges the last period in phase, which a ball slower than planned takes
+#: longer to roll; past this margin the 10 ms samples fill in.
+TICK_TAIL_PERIODS = 2.0
+
+
+def dense_from_tick(controller: Any, opts: LoopOptions) -> int:
+    """The first tick stored at every tick: ``TICK_TAIL_PERIODS`` periods of the
+    controller's orbit before the end (``n_steps + 1``, none, without an orbit)."""
+    n_steps = round(opts.duration * opts.control_rate)
+    period = getattr(getattr(controller, "design", None), "period", None)
+    if not isinstance(period, float) or not (math.isfinite(period) and period > 0):
+        return n_steps + 1
+    window = math.ceil(TICK_TAIL_PERIODS * period * opts.control_rate)
+    return max(0, n_steps - window)
 
 
 def _check_exported(exported: Any, opts: LoopOptions) -> None:
@@ -126,7 +146,8 @@ def _simulate_closed_loop(
     xi = pf.internal_state(x0, p_plant, nominal.geometry)
     direction = math.copysign(1.0, x0[3]) if x0[3] != 0 else 1.0
     enc_q = 2 * math.pi / opts.encoder_counts if opts.encoder_counts else 0.0
-    args = (robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction)
+    dense_from = dense_from_tick(controller, opts)
+    args = (robot, controller, opts, pf, exported, xi, x0, p_plant, rng, direction, dense_from)
     run: LoopRun | None = None
     if native and compiled and opts.camera_rate and enc_q and _native_exported(exported):
         run = _run_native(*args)
@@ -159,6 +180,7 @@ def _run_native(
     p_plant: FloatArray,
     rng: np.random.Generator,
     direction: float,
+    dense_from: int,
 ) -> LoopRun | None:
     """The run in the compiled loop, or None if it cannot be built (no compiler)."""
     from butterfly_robot.simulation._realistic_native import native_loop, package_controller_files
@@ -216,5 +238,6 @@ def _run_native(
         opts=opts,
         rng=rng,
         direction=direction,
+        dense_from=dense_from,
         tick=tick,
     )

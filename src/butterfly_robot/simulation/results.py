@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from butterfly_robot.io import atomic_write, atomic_write_json, atomic_write_text
 
-__all__ = ["STATUSES", "Event", "SimulationResult"]
+__all__ = ["STATUSES", "Event", "SimulationResult", "TickSamples"]
 
 FloatArray = NDArray[np.float64]
 
@@ -37,6 +37,62 @@ SERIES = (
     ("vhc_error_rad", "vhc_error"),
     ("integral_of_motion_error_rad2_s2", "iom_error"),
 )
+
+
+#: The per-tick samples in the NPZ file (beside the uniform series, their own length).
+TICK_SERIES = (
+    ("tick_t_s", "t"),
+    ("tick_theta_rad", "theta"),
+    ("tick_varphi_rad", "varphi"),
+    ("tick_theta_dot_rad_s", "theta_dot"),
+    ("tick_varphi_dot_rad_s", "varphi_dot"),
+    ("tick_u_Nm", "u"),
+    ("tick_normal_force_N", "normal_force"),
+    ("tick_friction_force_N", "friction_force"),
+)
+
+
+@dataclass(frozen=True, eq=False)
+class TickSamples:
+    """What a sampled loop saw at every control tick (the realistic loop).
+
+    Attributes
+    ----------
+    t : ndarray, shape (M,)
+        Tick times (s) of the end of the run stored at every tick (the verdict's last
+        period, with margin); empty if the run ended before that stretch.
+    states : ndarray, shape (M, 4)
+        ``(theta, varphi, theta_dot, varphi_dot)`` at those ticks.
+    u, normal_force, friction_force : ndarray, shape (M,)
+        Torque held over the period that ends at the tick (N m), contact forces (N).
+    friction_need : float
+        Largest ``|F_s| / F_n`` over every tick of the whole run; ``inf`` if ``F_n <= 0``
+        at some tick.
+    """
+
+    t: FloatArray
+    states: FloatArray
+    u: FloatArray
+    normal_force: FloatArray
+    friction_force: FloatArray
+    friction_need: float
+
+    def __post_init__(self) -> None:
+        for name in ("t", "states", "u", "normal_force", "friction_force"):
+            getattr(self, name).setflags(write=False)
+
+    def _series(self) -> dict[str, FloatArray]:
+        src = {
+            "t": self.t,
+            "theta": self.states[:, 0],
+            "varphi": self.states[:, 1],
+            "theta_dot": self.states[:, 2],
+            "varphi_dot": self.states[:, 3],
+            "u": self.u,
+            "normal_force": self.normal_force,
+            "friction_force": self.friction_force,
+        }
+        return {col: src[attr] for col, attr in TICK_SERIES}
 
 
 @dataclass(frozen=True)
@@ -83,6 +139,10 @@ class SimulationResult:
     measurements : butterfly_robot.logs.RecordedRun or None
         What the controller received and sent at every tick (realistic loop with
         ``record_measurements``); saved as ``<stem>_measurements.csv``.
+    ticks : TickSamples or None
+        The sampled loop's end at every control tick and its friction need over every
+        tick (the realistic loop); the verdict judges on them. Saved in the NPZ file as
+        the ``tick_*`` arrays, beside the uniform series.
     """
 
     status: str
@@ -100,6 +160,7 @@ class SimulationResult:
     wall_time: float = 0.0
     metadata: dict[str, Any] = field(default_factory=dict)
     measurements: Any = None
+    ticks: TickSamples | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -164,6 +225,11 @@ class SimulationResult:
             "vhc_error_final_rad": float(self.vhc_error[-1]),
             "rhs_evaluations": self.rhs_evaluations,
             "wall_time_s": self.wall_time,
+            **(
+                {"friction_need_per_tick": self.ticks.friction_need}
+                if self.ticks is not None
+                else {}
+            ),
             **self.metadata.get("verdict", {}),
             "events": [e.to_dict() for e in self.events],
         }
@@ -214,8 +280,10 @@ class SimulationResult:
             w.writerow([repr(float(c[i])) for c in cols])
         atomic_write_text(paths["csv"], buf.getvalue())
 
+        ticks = self.ticks._series() if self.ticks is not None else {}
+
         def write_npz(fh: Any) -> None:
-            np.savez_compressed(fh, allow_pickle=False, **series)
+            np.savez_compressed(fh, allow_pickle=False, **series, **ticks)
 
         atomic_write(paths["npz"], write_npz)
         if self.measurements is not None:
@@ -227,6 +295,7 @@ class SimulationResult:
             "metadata": self.metadata,
             "files": {k: v.name for k, v in paths.items() if k != "json"},
             "columns": list(series),
+            **({"tick_arrays": list(ticks)} if ticks else {}),
         }
         atomic_write_json(paths["json"], meta)
         return paths
@@ -241,6 +310,20 @@ class SimulationResult:
         with np.load(npz_path, allow_pickle=False) as data:
             s = {k: np.array(data[k]) for k in data.files}
         summ = meta["summary"]
+        ticks = None
+        if "tick_t_s" in s:
+            need = summ.get("friction_need_per_tick")
+            ticks = TickSamples(
+                t=s["tick_t_s"],
+                states=np.stack(
+                    [s[k] for k, _ in TICK_SERIES[1:5]],
+                    axis=1,
+                ).reshape(-1, 4),
+                u=s["tick_u_Nm"],
+                normal_force=s["tick_normal_force_N"],
+                friction_force=s["tick_friction_force_N"],
+                friction_need=math.inf if need is None else float(need),
+            )
         events = tuple(
             Event(e["kind"], float(e["t_s"]), tuple(float(v) for v in e["state"]))
             for e in summ["events"]
@@ -263,4 +346,5 @@ class SimulationResult:
             rhs_evaluations=int(summ["rhs_evaluations"]),
             wall_time=float(summ["wall_time_s"]),
             metadata=meta["metadata"],
+            ticks=ticks,
         )

@@ -2,7 +2,9 @@
 
 A run that "completed" may still have lost the orbit: the ball may have stopped and
 rolled back, the torque may have sat on its limit, or the transverse error may never
-have returned. :func:`judge` says which, from the run's samples alone:
+have returned. :func:`judge` says which, from the run's samples alone (the sampled
+loop's run at every control tick where it has them, :attr:`SimulationResult.ticks`, so
+a peak between two 10 ms samples counts):
 
 ==========================  =============================================================
 verdict                     when (checked in this order)
@@ -74,6 +76,9 @@ class Verdict:
         The tolerances they were held to, in the same units.
     saturated_fraction : float
         Fraction of the samples with ``|u|`` on the torque limit (0 without a limit).
+    per_tick : bool
+        The judged window was seen at every control tick (not only in the stored
+        samples).
     """
 
     verdict: str
@@ -82,6 +87,7 @@ class Verdict:
     last_period_max: tuple[float, float, float]
     limits: tuple[float, float, float]
     saturated_fraction: float
+    per_tick: bool = False
 
     @property
     def held(self) -> bool:
@@ -99,6 +105,7 @@ class Verdict:
                 zip(("y_rad", "y_dot_rad_s", "I_rad2_s2"), self.limits, strict=True)
             ),
             "torque_saturated_fraction": self.saturated_fraction,
+            "judged_per_tick": self.per_tick,
         }
 
 
@@ -116,7 +123,7 @@ def judge(
     tol = tolerance if tolerance is not None else HoldTolerance()
     varphi0, speed0 = (float(v) for v in launch)
     direction = 1.0 if speed0 > 0 else -1.0
-    states = np.asarray(result.states, dtype=float)
+    t, states, first_tick = _judged_samples(result)
     finite = np.all(np.isfinite(states), axis=1)
     rolled = bool(np.all(states[finite, 3] * direction > 0))
     if result.metadata.get("rolled_one_way") is False:
@@ -135,6 +142,7 @@ def judge(
     window = finite & ((varphi - end) * direction >= -reduced.period)
     short = bool(np.all(window == finite))
     worst = (float("nan"),) * 3
+    per_tick = bool(np.any(window)) and bool(np.all(t[window] >= first_tick))
     if np.any(window):
         w = states[window]
         c = reduced.coefficients(w[:, 1])
@@ -148,7 +156,7 @@ def judge(
         )
 
     def verdict(kind: str, reason: str) -> Verdict:
-        return Verdict(kind, reason, rolled, worst, limits, sat)
+        return Verdict(kind, reason, rolled, worst, limits, sat, per_tick)
 
     status = result.status
     if status in ("failed", "singular") or not np.all(finite):
@@ -177,6 +185,24 @@ def judge(
             "completed_not_held", f"the transverse error over {where} exceeds: {', '.join(over)}"
         )
     return verdict("held", f"the transverse error stays within tolerance over {where}")
+
+
+def _judged_samples(result: SimulationResult) -> tuple[FloatArray, FloatArray, float]:
+    """Times (N,) and states (N, 4) the verdict looks at: the stored samples before the
+    run's per-tick stretch, then every tick of it; and the first tick's time (``inf``
+    without ticks)."""
+    t = np.asarray(result.t, dtype=float)
+    states = np.asarray(result.states, dtype=float)
+    ticks = result.ticks
+    if ticks is None or len(ticks.t) == 0:
+        return t, states, float("inf")
+    first = float(ticks.t[0])
+    before = t < first
+    return (
+        np.concatenate([t[before], np.asarray(ticks.t, dtype=float)]),
+        np.concatenate([states[before], np.asarray(ticks.states, dtype=float)]),
+        first,
+    )
 
 
 def with_verdict(result: SimulationResult, verdict: Verdict) -> SimulationResult:

@@ -268,8 +268,7 @@ def _one_run(
         res, stab.reduced, (cfg.launch.varphi, cfg.launch.varphi_dot), cfg.hold, torque_limit=limit
     )
     y, y_dot, big_i = (float(v) for v in x_perp_end)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu_req = float(np.max(np.abs(res.friction_force) / res.normal_force))
+    mu_req = _friction_need(res)
     return RobustnessRun(
         index=index,
         theta_error=d_theta,
@@ -279,11 +278,21 @@ def _one_run(
         rolled_one_way=rolled,
         t_end=res.t_end,
         transverse_error_final=(y, y_dot, big_i),
-        mu_required=mu_req if res.normal_force.min() > 0 else math.inf,
+        mu_required=mu_req,
         verdict=verdict.verdict,
         last_period_max=verdict.last_period_max,
         hold_limits=verdict.limits,
     )
+
+
+def _friction_need(res: Any) -> float:
+    """Largest ``|F_s| / F_n`` of the run: over every control tick where the loop kept
+    it (the sampled loops), else over the stored samples; ``inf`` once ``F_n <= 0``."""
+    if res.ticks is not None:
+        return float(res.ticks.friction_need)
+    if not res.normal_force.min() > 0:
+        return math.inf
+    return float(np.max(np.abs(res.friction_force) / res.normal_force))
 
 
 def run_robustness(

@@ -3,7 +3,9 @@
  *
  * The same ticks, in the same order and with the same arithmetic, as the Python loop
  * of butterfly_robot.simulation.closed_loop.simulate_closed_loop: sensors at tick k
- * (encoder counts, plant outputs), stored samples, contact and slip checks, camera
+ * (encoder counts, plant outputs), stored samples (every `every` ticks, and every
+ * tick from `dense_from` on: the judged end of the run), the friction need (largest
+ * |F_s| / F_n of every tick), contact and slip checks, camera
  * capture with its noise, the controller and observer (bfr_controller.c, built with
  * BFR_SIMULATE_PACKAGE_LOOP, or as exported for software in the loop), then the
  * plant's RK4 step under zero-order hold. The plant (bfr_plant.c, generated) takes
@@ -45,6 +47,7 @@ typedef struct {
 typedef struct {
     long n_steps;          /* ticks: duration * control rate */
     long every;            /* store a sample every this many ticks */
+    long dense_from;       /* and every tick from this one on (> n_steps: none) */
     long latency_steps;    /* camera latency (ticks) */
     double h;              /* control period (s) */
     double enc_q;          /* encoder resolution (rad per count) */
@@ -61,6 +64,9 @@ typedef struct {
     long n;                /* rows written */
     double *t, *xi, *varphi, *u, *fn, *fs, *energy; /* xi: 4 per row */
     double *log_t, *log_theta, *log_counts, *log_u, *log_cam; /* n_steps + 1 rows, or NULL */
+    long d_capacity;       /* rows of the per-tick tail */
+    long d_n;              /* rows written */
+    double *d_t, *d_xi, *d_varphi, *d_u, *d_fn, *d_fs; /* d_xi: 4 per row */
 } bfr_sim_record;
 
 typedef struct {
@@ -73,6 +79,7 @@ typedef struct {
     int rolled_one_way;
     int status_seen;       /* OR of the controller's status over the run */
     int result;            /* SIM_RUNNING until the run ends */
+    double friction_need;  /* largest |F_s| / F_n so far; INFINITY once F_n <= 0 */
     double event_t;
     double event_state[4]; /* theta, varphi, theta_dot, varphi_dot at the end event */
     int q_head, q_len;
@@ -146,6 +153,21 @@ static int record(bfr_sim_record *r, double t, const double *xi, double varphi, 
     return 0;
 }
 
+static int record_tick(bfr_sim_record *r, double t, const double *xi, double varphi, double u,
+                       double fn, double fs)
+{
+    long i = r->d_n;
+    if (i >= r->d_capacity) return -1;
+    r->d_t[i] = t;
+    memcpy(r->d_xi + 4 * i, xi, 4 * sizeof(double));
+    r->d_varphi[i] = varphi;
+    r->d_u[i] = u;
+    r->d_fn[i] = fn;
+    r->d_fs[i] = fs;
+    r->d_n = i + 1;
+    return 0;
+}
+
 /* Advance to tick k_stop (exclusive) or to the end of the run. noise: the camera's
  * noise, one (x, y) pair per capture (m), n_noise pairs. Returns s->result (SIM_RUNNING
  * if the run goes on) or a negative error. */
@@ -163,8 +185,16 @@ int bfr_sim_run(bfr_sim *s, const bfr_sim_config *c, long k_stop, const double *
         counts = floor(s->xi[0] / c->enc_q + 0.5);
         theta_enc = counts * c->enc_q;
         if (call_out(s, c, &fn, &fs, &e, &varphi, pos) != 0) return SIM_PLANT_ERROR;
+        if (!(fn > 0)) {
+            s->friction_need = INFINITY;
+        } else {
+            const double ratio = fabs(fs) / fn;
+            if (ratio > s->friction_need) s->friction_need = ratio;
+        }
         if (k % c->every == 0 || k == c->n_steps)
             if (record(r, t, s->xi, varphi, s->u, fn, fs, e) != 0) return SIM_RECORD_FULL;
+        if (k >= c->dense_from)
+            if (record_tick(r, t, s->xi, varphi, s->u, fn, fs) != 0) return SIM_RECORD_FULL;
         if (k > 0) {
             int lost = c->check_contact && fn <= 0;
             int slip = !isnan(c->mu) && fabs(fs) > c->mu * fn;
@@ -228,12 +258,13 @@ int bfr_sim_run(bfr_sim *s, const bfr_sim_config *c, long k_stop, const double *
 }
 
 /* How the run stands: next tick, end event (time, theta, varphi, theta_dot, varphi_dot),
- * whether the ball rolled one way, the OR of the controller's status. */
+ * whether the ball rolled one way, the OR of the controller's status, the friction need. */
 void bfr_sim_outcome(const bfr_sim *s, long *k, double *event_t, double event_state[4],
-                     int *rolled_one_way, int *status_seen)
+                     int *rolled_one_way, int *status_seen, double *friction_need)
 {
     int i;
     *k = s->k;
+    *friction_need = s->friction_need;
     *event_t = s->event_t;
     for (i = 0; i < 4; ++i) event_state[i] = s->event_state[i];
     *rolled_one_way = s->rolled_one_way;
