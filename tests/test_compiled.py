@@ -139,6 +139,11 @@ def test_realistic_loop_compiled_end_to_end_is_bit_identical():
                 np.testing.assert_array_equal(getattr(other, key), getattr(runs[0], key))
             for key in ("rolled_one_way", "control_ticks", "transverse_error_final"):
                 assert other.metadata[key] == runs[0].metadata[key]
+            assert other.ticks.friction_need == runs[0].ticks.friction_need
+            for key in ("t", "states", "u", "normal_force", "friction_force"):
+                np.testing.assert_array_equal(
+                    getattr(other.ticks, key), getattr(runs[0].ticks, key)
+                )
             if kw.get("record_measurements"):
                 a, b = other.measurements, runs[0].measurements
                 for key in ("t", "theta", "torque", "camera_x", "camera_t_capture"):

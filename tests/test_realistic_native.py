@@ -50,3 +50,8 @@ def test_compiled_loop_equals_the_python_loop(setup, kw):
     np.testing.assert_array_equal(native.states, ticks.states)
     np.testing.assert_array_equal(native.u, ticks.u)
     np.testing.assert_array_equal(native.normal_force, ticks.normal_force)
+    # Every tick of the run's end and the friction need over every tick, too.
+    assert native.ticks.friction_need == ticks.ticks.friction_need
+    assert len(native.ticks.t) > 0
+    for key in ("t", "states", "u", "normal_force", "friction_force"):
+        np.testing.assert_array_equal(getattr(native.ticks, key), getattr(ticks.ticks, key))
