@@ -1,6 +1,6 @@
 """The numbers of docs/stabilization.md on sampled-data design and offset-free control.
 
-    python examples/sampled_offset_free.py    # about 10 s
+    python examples/sampled_offset_free.py    # about 30 s of CPU
 
 1. Floquet multipliers (largest modulus) of the transverse loop on the defaults and on
    examples/robust_orbit.toml: continuous design; the same gains with the torque held
@@ -8,7 +8,10 @@
    return map of the nonlinear sampled loop, with the feed-forward continuous (the
    check of the tick maps) and held (the loop as it runs).
 2. The standing error of the realistic loop without camera noise, with and without the
-   offset-free observer, under 5 % mismatch and 2 mN m axle friction.
+   offset-free observer, under 5 % mismatch and 2 mN m axle friction: the RMS of I over
+   the last 10 s of 20 s runs, least and largest over three launches nudged at the
+   level of rounding (the final value at one instant is printed too, to show why it is
+   no measure).
 """
 
 from __future__ import annotations
@@ -47,33 +50,85 @@ def multipliers(cfg: RobotConfig) -> dict[str, float]:
     }
 
 
-def standing_error(cfg: RobotConfig, mismatch: Mismatch) -> dict[str, float]:
+#: Relative changes of the launch speed at the level of rounding: each gives another
+#: sample path of the realistic loop, as another machine's last bits would.
+LAUNCH_NUDGES = (0.0, 1e-13, -1e-13)
+
+
+def standing_error(
+    cfg: RobotConfig, mismatch: Mismatch, duration: float = 20.0, window: float = 10.0
+) -> dict[str, float]:
+    """The standing |I| (rad^2/s^2) with and without the disturbance estimate.
+
+    Measured as the RMS of I over the last ``window`` seconds of a ``duration`` s run,
+    over the launches nudged by :data:`LAUNCH_NUDGES`: the smallest and largest of them.
+    With the estimate, I oscillates about zero over each period, so its value at one
+    instant (the final one) is anywhere between 0 and that oscillation's amplitude, and
+    a ratio of two final values says nothing (it took values from 10 to 160 on nudged
+    launches). The RMS over several periods does not depend on the sample path.
+    """
     st = stabilizer_from_config(cfg, control_rate=1000.0)
-    x0 = on_constraint(st.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
-    out = {}
+    x_on = on_constraint(st.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
+    out: dict[str, float] = {}
     for label, sigma in (("without", None), ("with", 0.05)):
-        opts = LoopOptions.realistic(
-            duration=10.0, camera_noise=0.0, mismatch=mismatch, disturbance_sigma=sigma, seed=3
-        )
-        run = simulate_closed_loop(st.robot, st.controller, x0, opts)
-        out[f"final |I| {label} the disturbance estimate"] = abs(
-            run.metadata["transverse_error_final"][2]
-        )
-        out[f"last-second max |I| {label}"] = run.metadata["transverse_error_last_second_max"][2]
+        rms, final = [], []
+        for nudge in LAUNCH_NUDGES:
+            x0 = x_on.copy()
+            x0[3] *= 1.0 + nudge
+            opts = LoopOptions.realistic(
+                duration=duration,
+                camera_noise=0.0,
+                mismatch=mismatch,
+                disturbance_sigma=sigma,
+                seed=3,
+            )
+            run = simulate_closed_loop(st.robot, st.controller, x0, opts)
+            states = np.array(run.states, dtype=float)
+            states[:, 1] = st.robot.geometry.phi_from_varphi(states[:, 1])
+            i_err = st.controller.transverse_internal(states)[:, 2]
+            last = np.asarray(run.t) >= duration - window
+            rms.append(float(np.sqrt(np.mean(i_err[last] ** 2))))
+            final.append(abs(float(i_err[-1])))
+        out[f"RMS |I| over the last {window:g} s {label} d, least"] = min(rms)
+        out[f"RMS |I| over the last {window:g} s {label} d, largest"] = max(rms)
+        out[f"final |I| {label} d, least"] = min(final)
+        out[f"final |I| {label} d, largest"] = max(final)
+    w = f"{window:g}"
+    out["factor (RMS without / with d), least"] = (
+        out[f"RMS |I| over the last {w} s without d, least"]
+        / out[f"RMS |I| over the last {w} s with d, largest"]
+    )
+    out["factor (RMS without / with d), largest"] = (
+        out[f"RMS |I| over the last {w} s without d, largest"]
+        / out[f"RMS |I| over the last {w} s with d, least"]
+    )
     return out
+
+
+def offset_free() -> dict[str, dict[str, float]]:
+    """The standing-error tables of docs/stabilization.md (robust_orbit.toml)."""
+    robust = load_config(ROBUST)
+    return {
+        "torque channel": standing_error(robust, Mismatch(0.05, 0.05, 0.0)),
+        "with radius": standing_error(robust, Mismatch(0.05, 0.05, 0.05)),
+    }
+
+
+def all_multipliers() -> dict[str, dict[str, float]]:
+    """The multiplier table of docs/stabilization.md."""
+    return {
+        "defaults": multipliers(RobotConfig()),
+        "robust_orbit": multipliers(load_config(ROBUST)),
+    }
 
 
 def main() -> dict[str, dict[str, float]]:
     results: dict[str, dict[str, float]] = {}
-    for name, cfg in (("defaults", RobotConfig()), ("robust_orbit.toml", load_config(ROBUST))):
-        results[f"multipliers, {name}"] = multipliers(cfg)
-    robust = load_config(ROBUST)
-    results["offset-free, mismatch in ball mass and J_f"] = standing_error(
-        robust, Mismatch(0.05, 0.05, 0.0)
-    )
-    results["offset-free, mismatch also in ball radius"] = standing_error(
-        robust, Mismatch(0.05, 0.05, 0.05)
-    )
+    for name, table in all_multipliers().items():
+        results[f"multipliers, {name}"] = table
+    of = offset_free()
+    results["offset-free, mismatch in ball mass and J_f"] = of["torque channel"]
+    results["offset-free, mismatch also in ball radius"] = of["with radius"]
     for title, table in results.items():
         print(title)
         for key, value in table.items():

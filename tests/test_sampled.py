@@ -78,9 +78,12 @@ def test_sampled_multipliers_match_a_finite_difference_return_map(stab) -> None:
 
 def test_offset_free_observer_removes_the_standing_error() -> None:
     """Axle friction and a wrong frame inertia and ball mass act in the torque channel:
-    estimating them as a disturbance torque removes the standing error they leave
-    under proportional feedback (same plant, same seed, camera without noise so that
-    the standing error, not the noise, is what the final value shows)."""
+    estimating them as a disturbance torque makes the standing error they leave under
+    proportional feedback 15 times smaller (docs/stabilization.md; same plant, same
+    seed, camera without noise). The standing error is the RMS of I over the last 10 s
+    of a 20 s run: with the estimate, I oscillates about zero within each period, so a
+    value at one instant is no measure (final values gave factors from 10 to 160 on
+    launches nudged by 1e-13; the RMS gave 14.7 to 15.3). Asserted: 15 within 30 %."""
     from pathlib import Path
 
     from butterfly_robot import load_config
@@ -91,10 +94,10 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
     cfg = load_config(Path(__file__).parents[1] / "examples" / "robust_orbit.toml")
     st = stabilizer_from_config(cfg, control_rate=1000.0)
     x0 = on_constraint(st.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)
-    final = {}
+    rms = {}
     for sigma in (None, 0.05):
         opts = LoopOptions.realistic(
-            duration=6.0,
+            duration=20.0,
             camera_noise=0.0,
             mismatch=Mismatch(0.05, 0.05, 0.0),
             coulomb=2e-3,
@@ -103,8 +106,12 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
         )
         run = simulate_closed_loop(st.robot, st.controller, x0, opts)
         assert run.status == "completed"
-        final[sigma] = abs(run.metadata["transverse_error_final"][2])
-    assert final[0.05] * 10 <= final[None]
+        states = np.array(run.states, dtype=float)
+        states[:, 1] = st.robot.geometry.phi_from_varphi(states[:, 1])
+        i_err = st.controller.transverse_internal(states)[:, 2]
+        last = np.asarray(run.t) >= 10.0
+        rms[sigma] = float(np.sqrt(np.mean(i_err[last] ** 2)))
+    assert 0.7 * 15 <= rms[None] / rms[0.05] <= 1.3 * 15
 
 
 def test_offset_free_needs_the_observer() -> None:
