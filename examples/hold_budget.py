@@ -92,6 +92,11 @@ def radius_only(cfg: RobotConfig, duration: float) -> dict[float, tuple[float, .
     return out
 
 
+def counts() -> dict[str, dict[str, int]]:
+    """The verdict counts of the four cases on the defaults (docs/numbers.toml)."""
+    return study(load_config(CONFIG), 24, 20.0)
+
+
 def main(runs: int = 24, config: Path = CONFIG, duration: float = 20.0) -> None:
     cfg = load_config(config)
     study(cfg, runs, duration)

@@ -235,11 +235,19 @@ def _function(spec: str, root: str) -> Any:
 
 
 def _at(data: Any, key: str) -> Any:
-    for part in key.split("."):
-        if isinstance(data, Sequence) and not isinstance(data, str):
-            data = data[int(part)]
-        elif isinstance(data, Mapping):
-            data = data[part]
+    # Mapping keys may hold dots ("q_I = 0.1"): take the longest matching prefix.
+    parts = key.split(".")
+    while parts:
+        if isinstance(data, Mapping):
+            for n in range(len(parts), 0, -1):
+                name = ".".join(parts[:n])
+                if name in data:
+                    data, parts = data[name], parts[n:]
+                    break
+            else:
+                raise KeyError(key)
+        elif isinstance(data, Sequence) and not isinstance(data, str):
+            data, parts = data[int(parts[0])], parts[1:]
         else:
             raise KeyError(key)
     return data
@@ -266,3 +274,45 @@ def agrees(number: Number, value: float) -> bool:
         return value <= number.bound
     printed = float(number.printed.replace(" ", ""))
     return abs(value - printed) <= number.tolerance * (1 + 1e-9)
+
+
+def bench_model() -> dict[str, float]:
+    """The bench's numbers that are not times: the right-hand sides of the 30 s
+    stabilized run (native) and the package's agreement with the reference over the
+    first period of the 5 s open-loop run (rad), as ``butterfly-robot bench`` computes
+    them (:func:`butterfly_robot.perf.run_bench`), without the timing."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from butterfly_robot import Robot, SineVHC
+    from butterfly_robot.perf import RTOL, _stabilized_run, load_reference
+    from butterfly_robot.config import RobotConfig
+    from butterfly_robot.planning import ReducedDynamics, plan
+    from butterfly_robot.planning.reduced import on_constraint
+    from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
+
+    ref = load_reference()
+    robot = Robot()
+    reduced = ReducedDynamics(robot.dynamics, SineVHC(0.49))
+    opts = SimulationOptions(duration=5.0, rtol=RTOL, atol=RTOL, compiled=True)
+    pkg = simulate(
+        robot, FeedForward(reduced), on_constraint(reduced, 0.0, 4.3), opts, reduced=reduced
+    )
+    rs = solve_ivp(
+        ref.rhs,
+        (0.0, 5.0),
+        ref.launch(4.3),
+        method="DOP853",
+        rtol=RTOL,
+        atol=RTOL,
+        dense_output=True,
+    )
+    mask = pkg.t <= plan(RobotConfig()).orbit.period  # s, the orbit's period in time
+    pkg_phi = robot.dynamics.to_internal(pkg.states[mask])[:, 1]
+    agreement = float(np.max(np.abs(rs.sol(pkg.t[mask])[1] - pkg_phi)))
+    return {
+        "first_period_agreement_rad": agreement,
+        "stabilized_30s_rhs_evaluations": float(
+            _stabilized_run(30.0, compiled=True).rhs_evaluations
+        ),
+    }
