@@ -285,8 +285,8 @@ def bench_model() -> dict[str, float]:
     from scipy.integrate import solve_ivp
 
     from butterfly_robot import Robot, SineVHC
-    from butterfly_robot.perf import RTOL, _stabilized_run, load_reference
     from butterfly_robot.config import RobotConfig
+    from butterfly_robot.perf import RTOL, _stabilized_run, load_reference
     from butterfly_robot.planning import ReducedDynamics, plan
     from butterfly_robot.planning.reduced import on_constraint
     from butterfly_robot.simulation import FeedForward, SimulationOptions, simulate
@@ -307,7 +307,10 @@ def bench_model() -> dict[str, float]:
         atol=RTOL,
         dense_output=True,
     )
-    mask = pkg.t <= plan(RobotConfig()).orbit.period  # s, the orbit's period in time
+    orbit = plan(RobotConfig()).orbit
+    if orbit is None:
+        raise RuntimeError("the default configuration has no orbit: the first period is undefined")
+    mask = pkg.t <= orbit.period  # s, the orbit's period in time
     pkg_phi = robot.dynamics.to_internal(pkg.states[mask])[:, 1]
     agreement = float(np.max(np.abs(rs.sol(pkg.t[mask])[1] - pkg_phi)))
     return {
