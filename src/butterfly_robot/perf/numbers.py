@@ -202,7 +202,7 @@ def check_page(number: Number, root: str | Path) -> list[str]:
 
 
 @functools.cache
-def _command(args: str) -> Any:
+def _command(args: str, root: str) -> Any:
     exe = Path(sys.executable).with_name("butterfly-robot")
     argv = shlex.split(args)
     if argv[0] == "butterfly-robot":
@@ -211,7 +211,7 @@ def _command(args: str) -> Any:
             if exe.exists()
             else [sys.executable, "-m", "butterfly_robot", *argv[1:]]
         )
-    done = subprocess.run(argv, capture_output=True, text=True, check=False)
+    done = subprocess.run(argv, capture_output=True, text=True, check=False, cwd=root)
     if done.returncode not in (0, 1):
         raise RuntimeError(f"`{args}` exited {done.returncode}: {done.stderr[-2000:]}")
     return json.loads(done.stdout)
@@ -259,7 +259,7 @@ def recompute(number: Number, root: str | Path) -> float:
     ``root`` is the repository root (examples are loaded from it, commands run in it).
     """
     if number.source.startswith("cmd:"):
-        data = _command(number.source[4:].strip())
+        data = _command(number.source[4:].strip(), str(root))
     else:
         data = _function(number.source, str(root))
     value = float(_at(data, number.key)) * number.scale
