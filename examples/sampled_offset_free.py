@@ -64,8 +64,8 @@ def standing_error(
     over the launches nudged by :data:`LAUNCH_NUDGES`: the smallest and largest of them.
     With the estimate, I oscillates about zero over each period, so its value at one
     instant (the final one) is anywhere between 0 and that oscillation's amplitude, and
-    a ratio of two final values says nothing (it took values from 10 to 160 on nudged
-    launches). The RMS over several periods does not depend on the sample path.
+    a ratio of two final values says nothing (it took values from 20 to 250 on nudged
+    launches). The RMS over several periods varies by a few per cent between them.
     """
     st = stabilizer_from_config(cfg, control_rate=1000.0)
     x_on = on_constraint(st.reduced, cfg.launch.varphi, cfg.launch.varphi_dot)

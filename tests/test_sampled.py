@@ -82,7 +82,7 @@ def test_offset_free_observer_removes_the_standing_error() -> None:
     proportional feedback 15 times smaller (docs/stabilization.md; same plant, same
     seed, camera without noise). The standing error is the RMS of I over the last 10 s
     of a 20 s run: with the estimate, I oscillates about zero within each period, so a
-    value at one instant is no measure (final values gave factors from 10 to 160 on
+    value at one instant is no measure (final values gave factors from 20 to 250 on
     launches nudged by 1e-13; the RMS gave 14.7 to 15.3). Asserted: 15 within 30 %."""
     from pathlib import Path
 
