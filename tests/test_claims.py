@@ -130,10 +130,10 @@ def test_the_reference_model_agrees_to_the_integrators_error():
     ("objective", "c", "launch", "value", "resolution"),
     [
         # README, "Designing a better VHC": "the least friction is 0.137 (c = 0.4449,
-        # launch 4.989 rad/s)"; "the least torque is 6.6 mN m, at c = 0.3398 (launch
+        # launch 4.989 rad/s)"; "the least torque is 6.64 mN m, at c = 0.3398 (launch
         # 6.647 rad/s)". The resolution is half the last printed digit of the value.
         ("friction", 0.4449, 4.989, 0.137, 5e-4),
-        ("torque", 0.3398, 6.647, 6.6e-3, 5e-5),
+        ("torque", 0.3398, 6.647, 6.64e-3, 5e-6),
     ],
 )
 def test_the_readme_design_optima_are_optima(objective, c, launch, value, resolution):
