@@ -19,6 +19,7 @@ from butterfly_robot.cli.main import main
 from butterfly_robot.planning import plan
 from butterfly_robot.planning.recommend import RECOMMENDED_I_SATURATION
 from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.report.study import run_study
 from butterfly_robot.simulation.closed_loop import SIGMA_ACC_RADIUS
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -26,11 +27,34 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
+def _reproduced(tmp_path_factory):
+    """``reproduce --quick`` on the defaults: the report folder and the study behind it."""
+    import importlib
+
+    # The module, not the function ``butterfly_robot.report.reproduce`` of the package.
+    rep = importlib.import_module("butterfly_robot.report.reproduce")
     out = tmp_path_factory.mktemp("rep") / "report"
     export = out.parent / "recommended.toml"
-    assert main(["reproduce", "--quick", "--out", str(out), "--export", str(export)]) == 0
-    return out
+    studies = []
+
+    def keep(*args, **kwargs):
+        studies.append(run_study(*args, **kwargs))
+        return studies[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rep, "run_study", keep)
+        assert main(["reproduce", "--quick", "--out", str(out), "--export", str(export)]) == 0
+    return out, studies[0]
+
+
+@pytest.fixture(scope="module")
+def report(_reproduced):
+    return _reproduced[0]
+
+
+@pytest.fixture(scope="module")
+def study(_reproduced):
+    return _reproduced[1]
 
 
 def test_report_files(report):
@@ -232,3 +256,114 @@ def test_steps_beside_each_other_give_the_same_report(report, tmp_path, monkeypa
     assert forked == serial
     for png in sorted((report / "figures").glob("*.png")):
         assert png.read_bytes() == (out / "figures" / png.name).read_bytes(), png.name
+
+
+# --- No figure without data -------------------------------------------------------------
+
+
+def _finite(values) -> bool:
+    a = np.asarray(values, dtype=float)
+    return a.size > 0 and bool(np.any(np.isfinite(a)))
+
+
+def _holds_data(ax) -> bool:
+    """``ax`` draws data: a line in data coordinates (reference lines such as
+    ``axhline`` are in axes coordinates along one side, or marked ``gid="reference"``),
+    a bar of non-zero height, a collection (points, segments, areas) or an image, with
+    finite values."""
+    for line in ax.get_lines():
+        if line.get_gid() == "reference" or line.get_transform() != ax.transData:
+            continue
+        x, y = line.get_xdata(), line.get_ydata()
+        if _finite(np.asarray(x, dtype=float) + np.asarray(y, dtype=float)):
+            return True
+    for patch in ax.patches:
+        h = getattr(patch, "get_height", lambda: 0.0)()
+        if np.isfinite(h) and h != 0:
+            return True
+    for coll in ax.collections:
+        offsets = np.asarray(coll.get_offsets(), dtype=float)
+        if offsets.size and _finite(offsets.sum(axis=1)):
+            return True
+        if any(_finite(p.vertices.sum(axis=1)) for p in coll.get_paths() if len(p.vertices)):
+            return True
+    return any(_finite(im.get_array()) for im in ax.images)
+
+
+def _says_why(ax) -> str:
+    """The note of an axis that has nothing to draw ("" if none)."""
+    return " ".join(t.get_text() for t in ax.texts if t.get_gid() == "no-data").strip()
+
+
+def _empty_axes(fig, allow_notes: bool) -> list[str]:
+    bad = []
+    for k, ax in enumerate(fig.axes):
+        if not ax.get_visible() or not ax.axison and not ax.texts:
+            continue
+        if _holds_data(ax):
+            continue
+        if allow_notes and _says_why(ax):
+            continue
+        bad.append(f"axis {k} ({ax.get_title() or ax.get_ylabel()!r})")
+    return bad
+
+
+def _failed_study(study):
+    """The defaults' study as on a robot whose studies all fail: no admissible motion
+    (no orbit, stabilizer or runs), no recommended motion, and a Monte-Carlo whose runs
+    all left the orbit."""
+    from dataclasses import replace
+
+    from butterfly_robot.planning.recommend import RecommendedMotion
+
+    lost = tuple(
+        replace(r, verdict=v, last_period_max=(math.nan,) * 3)
+        for r, v in zip(
+            study.robustness.runs, ("slipped", "rolled_back", "failed", "contact_lost"), strict=False
+        )
+    )
+    return replace(
+        study,
+        interval=None,
+        orbit=None,
+        portrait=None,
+        open_loop=None,
+        stabilizer=None,
+        stabilized=None,
+        realistic=None,
+        robustness=replace(study.robustness, runs=lost),
+        recommended=RecommendedMotion(study.recommended.design, None),
+        recommended_orbit=None,
+        recommended_stabilizer=None,
+        recommended_realistic=None,
+        recommended_robustness=None,
+    )
+
+
+def _absent_study(study):
+    """As :func:`_failed_study`, with no Monte-Carlo at all."""
+    from dataclasses import replace
+
+    return replace(_failed_study(study), robustness=None)
+
+
+@pytest.mark.parametrize("case", ["defaults", "failed", "absent"])
+def test_no_figure_without_data(study, case):
+    """Every figure of FIGURES, drawn for the defaults, has data on every axis; drawn
+    for a robot whose studies failed (or never ran), every axis has data or says in its
+    own area why it has none. So an empty plot cannot come back."""
+    import matplotlib.pyplot as plt
+
+    s = {"defaults": study, "failed": _failed_study, "absent": _absent_study}[case]
+    if case != "defaults":
+        s = s(study)
+    problems = {}
+    for name, fn in FIGURES.items():
+        fig = fn(s)
+        try:
+            bad = _empty_axes(fig, allow_notes=case != "defaults")
+        finally:
+            plt.close(fig)
+        if bad:
+            problems[name] = bad
+    assert problems == {}, problems
