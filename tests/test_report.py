@@ -277,9 +277,10 @@ def _holds_data(ax) -> bool:
         x, y = line.get_xdata(), line.get_ydata()
         if _finite(np.asarray(x, dtype=float) + np.asarray(y, dtype=float)):
             return True
-    for patch in ax.patches:
+    for patch in ax.patches:  # a bar of zero length (either way: bar or barh) is no data
+        w = getattr(patch, "get_width", lambda: 0.0)()
         h = getattr(patch, "get_height", lambda: 0.0)()
-        if np.isfinite(h) and h != 0:
+        if np.isfinite(w * h) and w * h != 0:
             return True
     for coll in ax.collections:
         offsets = np.asarray(coll.get_offsets(), dtype=float)
@@ -298,7 +299,7 @@ def _says_why(ax) -> str:
 def _empty_axes(fig, allow_notes: bool) -> list[str]:
     bad = []
     for k, ax in enumerate(fig.axes):
-        if not ax.get_visible() or not ax.axison and not ax.texts:
+        if not ax.get_visible() or (not ax.axison and not ax.texts):
             continue
         if _holds_data(ax):
             continue
@@ -308,20 +309,57 @@ def _empty_axes(fig, allow_notes: bool) -> list[str]:
     return bad
 
 
-def _failed_study(study):
-    """The defaults' study as on a robot whose studies all fail: no admissible motion
-    (no orbit, stabilizer or runs), no recommended motion, and a Monte-Carlo whose runs
-    all left the orbit."""
+def _failed_run(run, finite_samples):
+    """``run`` as if it had failed after ``finite_samples`` samples (the next one
+    non-finite, as an integration that blew up)."""
+    from dataclasses import replace
+
+    k = finite_samples + 1
+    states = np.array(run.states[:k], dtype=float)
+    states[finite_samples:] = np.nan
+    verdict = {**run.metadata["verdict"], "verdict": "failed", "verdict_reason": "blew up"}
+    return replace(
+        run,
+        status="failed",
+        message="the state became non-finite",
+        **{f: np.array(getattr(run, f)[:k]) for f in ("t", "u", "normal_force", "friction_force")},
+        states=states,
+        energy=np.array(run.energy[:k]),
+        vhc_error=np.array(run.vhc_error[:k]),
+        iom_error=np.array(run.iom_error[:k]),
+        metadata={**run.metadata, "verdict": verdict},
+    )
+
+
+def _runs_fail(study):
+    """The defaults' study as on a robot whose runs all fail: both long runs fail early
+    (the recommended one at its first step) and every Monte-Carlo run leaves the orbit."""
+    from dataclasses import replace
+
+    def off(rr):
+        kinds = ("slipped", "rolled_back", "failed", "contact_lost", "torque_saturated")
+        runs = tuple(
+            replace(r, verdict=kinds[i % len(kinds)], last_period_max=(math.nan,) * 3)
+            for i, r in enumerate(rr.runs)
+        )
+        return replace(rr, runs=runs)
+
+    return replace(
+        study,
+        realistic=_failed_run(study.realistic, 3),
+        robustness=off(study.robustness),
+        recommended_realistic=_failed_run(study.recommended_realistic, 1),
+        recommended_robustness=off(study.recommended_robustness),
+    )
+
+
+def _no_motion(study):
+    """The defaults' study as on a robot with no admissible motion: no orbit, stabilizer
+    or runs of the configured motion, no recommended motion."""
     from dataclasses import replace
 
     from butterfly_robot.planning.recommend import RecommendedMotion
 
-    lost = tuple(
-        replace(r, verdict=v, last_period_max=(math.nan,) * 3)
-        for r, v in zip(
-            study.robustness.runs, ("slipped", "rolled_back", "failed", "contact_lost"), strict=False
-        )
-    )
     return replace(
         study,
         interval=None,
@@ -331,32 +369,24 @@ def _failed_study(study):
         stabilizer=None,
         stabilized=None,
         realistic=None,
-        robustness=replace(study.robustness, runs=lost),
+        robustness=None,
         recommended=RecommendedMotion(study.recommended.design, None),
         recommended_orbit=None,
         recommended_stabilizer=None,
         recommended_realistic=None,
         recommended_robustness=None,
+        recommended_feasibility=None,
     )
 
 
-def _absent_study(study):
-    """As :func:`_failed_study`, with no Monte-Carlo at all."""
-    from dataclasses import replace
-
-    return replace(_failed_study(study), robustness=None)
-
-
-@pytest.mark.parametrize("case", ["defaults", "failed", "absent"])
+@pytest.mark.parametrize("case", ["defaults", "runs_fail", "no_motion"])
 def test_no_figure_without_data(study, case):
     """Every figure of FIGURES, drawn for the defaults, has data on every axis; drawn
-    for a robot whose studies failed (or never ran), every axis has data or says in its
-    own area why it has none. So an empty plot cannot come back."""
+    for a robot whose runs all failed, or that has no motion at all, every axis has data
+    or says in its own area why it has none. So an empty plot cannot come back."""
     import matplotlib.pyplot as plt
 
-    s = {"defaults": study, "failed": _failed_study, "absent": _absent_study}[case]
-    if case != "defaults":
-        s = s(study)
+    s = {"defaults": lambda s: s, "runs_fail": _runs_fail, "no_motion": _no_motion}[case](study)
     problems = {}
     for name, fn in FIGURES.items():
         fig = fn(s)

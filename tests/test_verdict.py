@@ -11,7 +11,7 @@ from butterfly_robot.cli.main import main
 from butterfly_robot.config import HoldTolerance
 from butterfly_robot.planning import nominal_orbit
 from butterfly_robot.simulation import SimulationResult
-from butterfly_robot.simulation.verdict import VERDICTS, judge
+from butterfly_robot.simulation.verdict import VERDICTS, judge, transverse_error
 
 LAUNCH = (0.0, 4.3)
 
@@ -70,6 +70,22 @@ def test_a_standing_error_above_the_tolerance_is_not_held(reduced):
     # The tolerance comes from the config: at 0.05 rad the same run is held.
     loose = judge(orbit_run(reduced, theta_offset=0.03), reduced, LAUNCH, HoldTolerance(y=0.05))
     assert loose.verdict == "held"
+
+
+def test_transverse_error_at_every_sample(reduced):
+    """A standing offset of theta is y at every sample, with y_dot and I zero (the speeds
+    are the orbit's); a non-finite state gives a row of NaN and leaves the others."""
+    run = orbit_run(reduced, theta_offset=0.02)
+    e = transverse_error(run.states, reduced, LAUNCH)
+    assert e.shape == (run.t.size, 3)
+    np.testing.assert_allclose(e[:, 0], 0.02, rtol=1e-6)
+    assert np.max(np.abs(e[:, 1:])) < 1e-5
+    states = np.array(run.states)
+    states[5, 1] = np.nan
+    bad = transverse_error(states, reduced, LAUNCH)
+    assert np.all(np.isnan(bad[5]))
+    np.testing.assert_array_equal(np.delete(bad, 5, axis=0), np.delete(e, 5, axis=0))
+    assert np.all(np.isnan(transverse_error(states[5:6], reduced, LAUNCH)))
 
 
 def test_the_i_tolerance_scales_with_the_orbit(reduced):

@@ -12,7 +12,7 @@ import base64
 import html
 import io
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +27,7 @@ from butterfly_robot._version import __version__
 from butterfly_robot.config import RobotConfig, save_config
 from butterfly_robot.io import atomic_write_json, atomic_write_text, to_jsonable, write_folder
 from butterfly_robot.report.animation import animation_data, player_html
-from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.report.figures import FIGURES, NEEDS_RECOMMENDED
 from butterfly_robot.report.study import Study, run_study
 
 __all__ = ["ReproduceResult", "reproduce", "summary_of"]
@@ -36,11 +36,15 @@ __all__ = ["ReproduceResult", "reproduce", "summary_of"]
 ANIMATION_S = 20.0
 
 
-def draw_figures(study: Study) -> dict[str, tuple[bytes, bytes]]:
-    """Every figure of :data:`~butterfly_robot.report.figures.FIGURES` as ``(svg, png)``
-    bytes, by name (they show the configured motion only)."""
+def draw_figures(
+    study: Study, names: Collection[str] | None = None
+) -> dict[str, tuple[bytes, bytes]]:
+    """The figures ``names`` (default: all) of
+    :data:`~butterfly_robot.report.figures.FIGURES` as ``(svg, png)`` bytes, by name."""
     out = {}
     for name, fn in FIGURES.items():
+        if names is not None and name not in names:
+            continue
         check_interrupt()
         fig = fn(study)
         svg = io.BytesIO()
@@ -267,7 +271,11 @@ _TEXT = {
     "nominal_vs_open_loop_phase": "The nominal orbit against the open-loop simulation in the phase plane.",
     "stabilized_transverse_error_and_torque": "Transverse-linearization feedback: the transverse error (y, y_dot, I) of the ideal loop decays to integrator precision. The realistic loop adds a 120 Hz camera with 8 ms latency and noise, an encoder, an observer, axle friction, the torque limit and 5 % model mismatch.",
     "floquet_multipliers": "Floquet multipliers of the closed-loop transverse system: all inside the unit circle.",
-    "robustness_histogram": "Monte-Carlo runs of the realistic loop with random initial errors and model mismatch.",
+    "configured_motion_long_realistic_run": "The configured motion's realistic run: the transverse error over its tolerances, the torque against its limit and the friction the ball needs against the friction available, over time (envelopes) and over the last periods against the phase of the orbit (the nominal orbit dashed).",
+    "configured_motion_monte_carlo": "The configured motion's realistic Monte-Carlo (random initial errors and model mismatch): each run's largest |y|, |y_dot| and |I| over its last period divided by its tolerance, sorted, coloured by verdict; runs that left the orbit have no last period and are drawn at the top edge. Below 1 is within the tolerance; the dashed line is the hold factor k99, the multiple of the tolerances within which 99 % of the runs stayed.",
+    "configured_vs_recommended_motion": "The configured and the recommended motion side by side: their nominal orbits in the phase plane with the saddles of the reduced dynamics, and the friction need and feed-forward torque over one period against the [hardware] limits.",
+    "recommended_motion_long_realistic_run": "The recommended motion's long realistic run: the transverse error over its tolerances, the torque against its limit and the friction the ball needs against the friction available (and the torque law's friction window), over time (envelopes) and over the last periods against the phase of the orbit (the nominal orbit dashed).",
+    "recommended_motion_monte_carlo": "The recommended motion's realistic Monte-Carlo, drawn as the configured motion's: each run's last-period maxima over the tolerances by verdict, runs off the orbit at the top edge, the hold factor k99 dashed, and the runs per verdict.",
 }
 
 _CSS = """
@@ -381,7 +389,8 @@ def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str,
         title = name.replace("_", " ")
         parts.append(
             f"<h2>{html.escape(title.capitalize())}</h2><p>{html.escape(_TEXT.get(name, ''))}</p>"
-            f"<figure><img alt='{html.escape(title)}' src='data:image/png;base64,{b64}'>"
+            f"<figure><img alt='{html.escape(title.capitalize())}' "
+            f"src='data:image/png;base64,{b64}'>"
             f"<figcaption>figures/{name}.png, .svg</figcaption></figure>"
         )
     parts.append(
@@ -428,11 +437,15 @@ def reproduce(
 
     figures: list[Background[dict[str, tuple[bytes, bytes]]]] = []
 
+    configured_figures = [n for n in FIGURES if n not in NEEDS_RECOMMENDED]
+
     def start_figures(configured: Study) -> None:
-        # The figures show the configured motion only: drawn in a forked child while
-        # the recommended motion is designed and run.
+        # The figures of the configured motion: drawn in a forked child while the
+        # recommended motion is designed and run (its figures are drawn at the end).
         # With an executor (a Dask client, whose threads run here) nothing is forked.
-        job = Background(lambda: draw_figures(configured), enabled=executor is None)
+        job = Background(
+            lambda: draw_figures(configured, configured_figures), enabled=executor is None
+        )
         if job.forked:
             say("figures (drawn beside the recommended motion)")
         figures.append(job)
@@ -446,7 +459,9 @@ def reproduce(
             on_configured=start_figures,
         )
         say("figures")
-        drawn = figures[0].result() if figures else draw_figures(study)
+        drawn = figures[0].result() if figures else draw_figures(study, configured_figures)
+        drawn.update(draw_figures(study, NEEDS_RECOMMENDED))
+        drawn = {name: drawn[name] for name in FIGURES}  # page order
     finally:
         for job in figures:
             job.cancel()

@@ -151,6 +151,8 @@ class Study:
     recommended_stabilizer: Stabilizer | None = None
     recommended_realistic: SimulationResult | None = None
     recommended_robustness: RobustnessResult | None = None
+    #: The recommended motion's feasibility report (its equilibria, for the figures).
+    recommended_feasibility: FeasibilityReport | None = None
 
 
 def _shape_curves(shape: Any, phi: FloatArray) -> ShapeCurves:
@@ -428,9 +430,10 @@ def _run_study(
     step("recommended_design")
     rec = designing.result()
     rec_stab = rec_realistic = rec_orbit = None
-    rec_robust = None
+    rec_robust = rec_feasibility = None
     if rec.config is not None:
-        rec_orbit = plan(rec.config).orbit
+        rec_plan = plan(rec.config)
+        rec_orbit, rec_feasibility = rec_plan.orbit, rec_plan.report
     step("recommended_runs")
     if rec.config is not None:
         rc = rec.config
@@ -477,4 +480,5 @@ def _run_study(
         recommended_stabilizer=rec_stab,
         recommended_realistic=rec_realistic,
         recommended_robustness=rec_robust,
+        recommended_feasibility=rec_feasibility,
     )

@@ -38,7 +38,7 @@ from butterfly_robot.config import HoldTolerance
 from butterfly_robot.planning.reduced import ReducedDynamics
 from butterfly_robot.simulation.results import SimulationResult
 
-__all__ = ["VERDICTS", "HoldTolerance", "Verdict", "judge", "with_verdict"]
+__all__ = ["VERDICTS", "HoldTolerance", "Verdict", "judge", "transverse_error", "with_verdict"]
 
 FloatArray = NDArray[np.float64]
 
@@ -102,6 +102,27 @@ class Verdict:
         }
 
 
+def transverse_error(
+    states: FloatArray, reduced: ReducedDynamics, launch: tuple[float, float]
+) -> FloatArray:
+    """``(y, y_dot, I)`` at each of ``states`` (shape ``(N, 4)``, public), against the
+    orbit of ``reduced``'s VHC launched at ``launch`` (rad, rad/s): shape ``(N, 3)``, in
+    rad, rad/s and rad^2/s^2 (the quantities :func:`judge` holds to the tolerances);
+    NaN at a state that is not finite."""
+    states = np.asarray(states, dtype=float).reshape(-1, 4)
+    finite = np.all(np.isfinite(states), axis=1)
+    out = np.full((states.shape[0], 3), np.nan)
+    if not np.any(finite):
+        return out
+    x = states[finite]
+    iom = reduced.integral_of_motion(float(launch[0]), float(launch[1]))
+    c = reduced.coefficients(x[:, 1])
+    out[finite, 0] = x[:, 0] - np.asarray(c["Theta"], dtype=float)
+    out[finite, 1] = x[:, 2] - np.asarray(c["Theta_prime"], dtype=float) * x[:, 3]
+    out[finite, 2] = x[:, 3] ** 2 - iom.speed_squared(x[:, 1])
+    return out
+
+
 def judge(
     result: SimulationResult,
     reduced: ReducedDynamics,
@@ -136,16 +157,8 @@ def judge(
     short = bool(np.all(window == finite))
     worst = (float("nan"),) * 3
     if np.any(window):
-        w = states[window]
-        c = reduced.coefficients(w[:, 1])
-        y = w[:, 0] - np.asarray(c["Theta"], dtype=float)
-        y_dot = w[:, 2] - np.asarray(c["Theta_prime"], dtype=float) * w[:, 3]
-        big_i = w[:, 3] ** 2 - iom.speed_squared(w[:, 1])
-        worst = (
-            float(np.max(np.abs(y))),
-            float(np.max(np.abs(y_dot))),
-            float(np.max(np.abs(big_i))),
-        )
+        e = np.abs(transverse_error(states[window], reduced, launch))
+        worst = (float(np.max(e[:, 0])), float(np.max(e[:, 1])), float(np.max(e[:, 2])))
 
     def verdict(kind: str, reason: str) -> Verdict:
         return Verdict(kind, reason, rolled, worst, limits, sat)
