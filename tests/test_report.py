@@ -201,10 +201,24 @@ def test_report_in_a_real_browser(report, tmp_path):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto((report / "index.html").resolve().as_uri())
         page.wait_for_load_state("load")
-        widths = page.eval_on_selector_all(
-            "img", "els => els.map(e => e.complete && e.naturalWidth)"
+        images = page.eval_on_selector_all(
+            "img",
+            "els => els.map(e => [e.complete && e.naturalWidth, e.naturalHeight, e.alt])",
         )
-        assert len(widths) == len(FIGURES) and all(w and w > 0 for w in widths)
+        # Every figure, the new ones of both motions too, is on the page, loaded (no
+        # broken image: a broken one has no natural size) and has its alt text.
+        assert len(images) == len(FIGURES)
+        assert all(w and w > 0 and h > 0 for w, h, _ in images), images
+        alts = [alt for _, _, alt in images]
+        assert alts == [name.replace("_", " ").capitalize() for name in FIGURES]
+        for name in (
+            "configured_motion_long_realistic_run",
+            "configured_motion_monte_carlo",
+            "configured_vs_recommended_motion",
+            "recommended_motion_long_realistic_run",
+            "recommended_motion_monte_carlo",
+        ):
+            assert name in FIGURES
         assert page.locator("canvas#robot").count() == 1
         t0 = page.inner_text("#time")
         img0 = page.evaluate("document.getElementById('robot').toDataURL()")
@@ -397,3 +411,70 @@ def test_no_figure_without_data(study, case):
         if bad:
             problems[name] = bad
     assert problems == {}, problems
+
+
+def _scatter_points(ax):
+    """``(in data coordinates, at the top edge)``: the runs drawn on a Monte-Carlo panel."""
+    inside, top = [], []
+    for coll in ax.collections:
+        xy = np.asarray(coll.get_offsets(), dtype=float)
+        if coll.get_offset_transform() == ax.transData:
+            inside.append(xy)
+        else:
+            top.append(xy)
+    cat = lambda a: np.concatenate(a) if a else np.zeros((0, 2))  # noqa: E731
+    return cat(inside), cat(top)
+
+
+def _mixed(study):
+    """The defaults' study with every other Monte-Carlo run off the orbit (slipped)."""
+    from dataclasses import replace
+
+    def mix(rr):
+        runs = tuple(replace(r, verdict="slipped") if i % 2 else r for i, r in enumerate(rr.runs))
+        return replace(rr, runs=runs)
+
+    return replace(
+        study,
+        robustness=mix(study.robustness),
+        recommended_robustness=mix(study.recommended_robustness),
+    )
+
+
+@pytest.mark.parametrize("case", ["defaults", "runs_fail", "mixed"])
+def test_monte_carlo_figure_draws_every_run(study, case):
+    """Each panel of the Monte-Carlo figures draws every run: those on the orbit at
+    their last-period maximum over the tolerance, the others at the top edge (and the
+    legend says so); the hold factor k99 is marked where it is finite; the bar of
+    verdicts counts every run."""
+    import matplotlib.pyplot as plt
+
+    from butterfly_robot.report.figures import configured_monte_carlo, recommended_monte_carlo
+
+    s = {"defaults": lambda s: s, "runs_fail": _runs_fail, "mixed": _mixed}[case](study)
+    for fn, rr in (
+        (configured_monte_carlo, s.robustness),
+        (recommended_monte_carlo, s.recommended_robustness),
+    ):
+        ratios = np.array([r.hold_ratios() for r in rr.runs])
+        hf = rr.hold_factor()
+        fig = fn(s)
+        try:
+            panels, bars = fig.axes[:3], fig.axes[3]
+            for j, ax in enumerate(panels):
+                inside, top = _scatter_points(ax)
+                on = np.isfinite(ratios[:, j])
+                assert len(inside) + len(top) == len(rr.runs)
+                assert len(top) == int(np.sum(~on))
+                np.testing.assert_allclose(np.sort(inside[:, 1]), np.sort(ratios[on, j]))
+                levels = [line.get_ydata()[0] for line in ax.get_lines()]
+                assert 1.0 in levels  # the tolerance
+                if math.isfinite(hf.k99):
+                    assert hf.k99 in levels
+            heights = [p.get_width() for p in bars.patches]
+            assert sum(heights) == len(rr.runs)
+            legend = " ".join(t.get_text() for t in fig.legends[0].get_texts())
+            assert ("top edge" in legend) == bool(np.any(~np.isfinite(ratios)))
+            assert "k99" in legend
+        finally:
+            plt.close(fig)

@@ -18,6 +18,7 @@ matplotlib.use("Agg")  # headless: figures are written to files or shown by the 
 
 import matplotlib.lines
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -68,6 +69,12 @@ def _nothing(ax: Any, why: str, width: int = 48) -> None:
     ax.set_xticks([])
     ax.set_yticks([])
     ax.grid(False)
+
+
+def _decades_only(ax: Any) -> None:
+    """No minor ticks on ``ax``'s log y axis: the decades and the grid are enough to read
+    a ratio, and the minor ticks cost a quarter of the drawing time."""
+    ax.yaxis.set_minor_locator(matplotlib.ticker.NullLocator())
 
 
 def _nothing_figure(title: str, why: str, size: tuple[float, float] = (12, 3.2)) -> Figure:
@@ -462,6 +469,7 @@ def _monte_carlo(rr: Any, title: str, why_absent: str) -> Figure:
                     zorder=3,
                 )
         a.set_yscale("log")
+        _decades_only(a)
         a.set_ylim(lo, hi)
         a.set_xlim(0, 1.02)
         a.axhline(1.0, color="k", lw=1.2)
@@ -608,6 +616,7 @@ def _long_run(run: Any, stab: Any, config: Any, orbit: Any, title: str, why_abse
     for a in ax[:, 0]:
         a.axhline(1.0, color="k", lw=1.2, label="tolerance")
         a.set_ylim(bottom=ERROR_FLOOR)
+        _decades_only(a)
     for a in ax[:, 1]:
         for sign in (1, -1):
             a.axhline(sign * torque_limit * 1e3, color="C3", lw=1.2)

@@ -49,6 +49,8 @@ def draw_figures(
         fig = fn(study)
         svg = io.BytesIO()
         fig.savefig(svg, format="svg")
+        # The layout is the SVG's: not computed again for the PNG.
+        fig.set_layout_engine("none")
         png = io.BytesIO()
         fig.savefig(png, format="png", dpi=110)
         plt.close(fig)
@@ -459,8 +461,18 @@ def reproduce(
             on_configured=start_figures,
         )
         say("figures")
-        drawn = figures[0].result() if figures else draw_figures(study, configured_figures)
-        drawn.update(draw_figures(study, NEEDS_RECOMMENDED))
+        configured_job = figures[0] if figures else None
+        # The recommended motion's figures, now that it has run: every other one in a
+        # forked child, the others here (the runs' workers have left both cores free).
+        late = [n for n in FIGURES if n in NEEDS_RECOMMENDED]
+        beside = Background(lambda: draw_figures(study, late[1::2]), enabled=executor is None)
+        figures.append(beside)
+        if configured_job is not None:
+            drawn = configured_job.result()
+        else:
+            drawn = draw_figures(study, configured_figures)
+        drawn.update(draw_figures(study, late[0::2]))
+        drawn.update(beside.result())
         drawn = {name: drawn[name] for name in FIGURES}  # page order
     finally:
         for job in figures:
