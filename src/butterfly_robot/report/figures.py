@@ -586,13 +586,11 @@ def _long_run(run: Any, stab: Any, config: Any, orbit: Any, title: str, why_abse
         x[wrap] = np.nan
         return x, y
 
-    n_periods = min(LAST_PERIODS, math.ceil((last - advance[finite][0]) / period))
+    covered = (last - advance[finite][0]) / period
     span = (
-        "the whole run (shorter than a period)"
-        if n_periods <= 1 and last - advance[finite][0] < period
-        else "the last period"
-        if n_periods <= 1
-        else f"the last {n_periods} periods"
+        f"the last {LAST_PERIODS} periods"
+        if covered >= LAST_PERIODS
+        else f"the whole run, {covered:.2g} periods"
     )
     for j, (part, _unit) in enumerate(PARTS):
         x, y = periods(err[:, j])
