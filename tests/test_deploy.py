@@ -26,8 +26,9 @@ from butterfly_robot.deploy import (
     export_controller,
     sources_from_config,
 )
+from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
-from butterfly_robot.simulation.closed_loop import loop_options, simulate_closed_loop
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 
@@ -321,7 +322,7 @@ def test_the_exported_makefile_builds(setup, tmp_path):
 
 @pytest.mark.slow
 def test_bench_times_the_exported_step():
-    from butterfly_robot.deploy.bench import bench_exported_step
+    from butterfly_robot.perf.exported_step import bench_exported_step
 
     res = bench_exported_step(load_config(CONFIG), steps=20_000, seconds=0.5)
     assert res["steps"] == 20_000

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from butterfly_robot.deploy.replay import replay
     from butterfly_robot.io import prepare_output_dir, write_folder
     from butterfly_robot.logs import read_log
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     cfg = load_config(args.config)
     if args.out:
@@ -71,6 +72,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     print_summary(result.summary(), args.json)
     if args.out and not args.json:
         print(f"wrote {args.out}/replay.csv, replay.json, replay.png")
+    problem = result.disagreement()
+    if problem is not None:
+        # The replay ran, but its two controllers are not the same controller.
+        print(f"butterfly-robot replay: {problem}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 

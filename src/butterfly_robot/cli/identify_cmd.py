@@ -17,7 +17,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from butterfly_robot.identification import PARAMETERS, IdentifySettings, identify
     from butterfly_robot.io import check_new_file, prepare_output_dir, write_folder
     from butterfly_robot.logs import describe_log, read_log
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     cfg = load_config(args.config)
     if args.export:
@@ -40,7 +40,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         cfg,
         free=free,
         rows=rows,
-        settings=IdentifySettings(bootstrap=args.bootstrap),
+        settings=IdentifySettings(
+            bootstrap=args.bootstrap, allow_negative_viscous=args.allow_negative_viscous
+        ),
         progress=None if quiet else (lambda m: print(f"identify: {m}", file=sys.stderr)),
     )
     geo = _fit_geometry(args, cfg, runs, res)
@@ -64,23 +66,52 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if args.export:
             save_config(_exported(res.config(cfg), geo), args.export)
         return 0
-    print(f"{'parameter':<18} {'config':>12} {'identified':>12} {'std. error':>11}  unit")
+    print(
+        f"{'parameter':<18} {'config':>12} {'estimate':>12} {'std. error':>11}  "
+        f"{'identified':<10} unit"
+    )
     for name, e in res.estimates.items():
         if not e.free:
             continue
-        if e.value is None:
-            print(f"{name:<18} {e.config_value:>12.5g} {'n/a':>12} {'':>11}  {e.unit}  ({e.note})")
-            continue
+        est = f"{e.estimate:>12.5g}" if e.estimate is not None else f"{'n/a':>12}"
         se = f"{e.stderr:.2g}" if e.stderr is not None else ""
-        print(f"{name:<18} {e.config_value:>12.5g} {e.value:>12.5g} {se:>11}  {e.unit}")
-    if res.ball_inertia_ratio is not None:
-        print(f"J_b / (m r^2) = {res.ball_inertia_ratio:.4g} (what the ball row sees)")
+        ok = "yes" if e.identified else "no"
+        print(f"{name:<18} {e.config_value:>12.5g} {est} {se:>11}  {ok:<10} {e.unit}")
+    for name, e in res.estimates.items():
+        if e.free and not e.identified:
+            print(f"  {name}: not identified, kept at the config: {e.reason}")
+    if res.ratio is not None:
+        rt = res.ratio
+        se = f" +- {rt.stderr:.2g}" if rt.stderr is not None else ""
+        ok = "" if rt.identified else f" (not identified: {rt.reason})"
+        print(f"J_b / (m r^2) = {rt.estimate:.4g}{se} (what the ball row sees){ok}")
+        print(f"scale of (m, J_b): {res.scale}")
     before, after = res.residual_rms["before"], res.residual_rms["after"]
+    cb, ca = res.correlation["before"], res.correlation["after"]
+    rows_text = []
+    if res.used["frame_row"]:
+        rows_text.append(
+            f"frame row: residual rms {before[0]:.3g} -> {after[0]:.3g} N m s, correlation "
+            f"{cb[0]:.4f} -> {ca[0]:.4f}"
+        )
+    if res.used["ball_row"]:
+        rows_text.append(
+            f"ball row (per unit mass): residual rms {before[1]:.3g} -> {after[1]:.3g}, "
+            f"correlation {cb[1]:.4f} -> {ca[1]:.4f}"
+        )
+    print("; ".join(rows_text) + " (config -> identified)")
     print(
-        f"residual rms, frame row: {before[0]:.3g} -> {after[0]:.3g} N m s; ball row: "
-        f"{before[1]:.3g} -> {after[1]:.3g} N m s (config -> identified)"
+        f"intervals used: {res.used['frame_row']} frame rows, {res.used['ball_row']} ball rows; "
+        f"dropped: {res.dropped}"
     )
-    print(f"samples used: {res.used} intervals; dropped: {res.dropped}")
+    for log in res.logs:
+        wf, wb = log["weight_frame_row"], log["weight_ball_row"]
+        print(
+            f"  {log['source']} ({log['kind']}): frame rows {log['frame_rows_used']} "
+            f"(share {log['share_frame_row']:.0%}), ball rows {log['ball_rows_used']} "
+            f"(share {log['share_ball_row']:.0%}), outliers {log['outliers']}, weights "
+            f"{'-' if wf is None else f'{wf:.3g}'} / {'-' if wb is None else f'{wb:.3g}'}"
+        )
     for log in res.logs:
         for line in describe_log(log):  # runs left out, lines skipped, times re-timed
             print(line)
@@ -91,7 +122,11 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     if args.export:
         # After the table: a config the estimates cannot make is refused, with the numbers shown.
         save_config(_exported(res.config(cfg), geo), args.export)
-        print(f"wrote {args.export}")
+        kept = [n for n, e in res.estimates.items() if e.free and not e.identified]
+        print(
+            f"wrote {args.export}"
+            + (f" (kept at the config, not identified: {', '.join(kept)})" if kept else "")
+        )
     return 0
 
 
@@ -112,8 +147,7 @@ def _fit_geometry(args: argparse.Namespace, cfg: Any, runs: list[Any], res: Any)
     latency = None
     est = res.estimates.get("camera_latency")
     # The identified latency, when identify found it (the rotation absorbs a latency error).
-    identified = getattr(est, "identifiable", getattr(est, "identified", False))
-    if est is not None and est.free and identified and est.value is not None:
+    if est is not None and est.free and est.identified and est.value is not None:
         latency = float(est.value)
     settings = GeometrySettings(
         target=choice or "radius", latency=latency, bootstrap=args.bootstrap
@@ -228,6 +262,12 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         "--force",
         action="store_true",
         help="replace DIR if this package wrote it (never other files)",
+    )
+    p.add_argument(
+        "--allow-negative-viscous",
+        action="store_true",
+        help="accept a negative viscous friction as identified (not physical for an axle; "
+        "by default it is reported but not identified)",
     )
     p.add_argument("--progress", action="store_true", help="progress on stderr with --json")
     p.set_defaults(func=_cmd_identify)

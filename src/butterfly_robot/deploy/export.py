@@ -36,11 +36,13 @@ import numpy as np
 from butterfly_robot._checks import real
 from butterfly_robot._version import __version__
 from butterfly_robot.control.observer import (
+    MAX_LATENCY_S,
     P0_DIAG,
     camera_functions,
     ekf_functions,
     initial_covariance,
 )
+from butterfly_robot.control.sampled import check_control_rate
 
 __all__ = [
     "EXPORT_FILES",
@@ -100,11 +102,23 @@ class ExportSettings:
     position_limit: float = 1.0
 
     def __post_init__(self) -> None:
-        for key in ("control_rate", "torque_limit", "camera_timeout", "y_limit", "position_limit"):
+        rate = check_control_rate(
+            self.control_rate, "`control_rate` (--control-rate, `loop.control_rate_hz`)"
+        )
+        object.__setattr__(self, "control_rate", rate)
+        for key in ("torque_limit", "camera_timeout", "y_limit", "position_limit"):
             object.__setattr__(
                 self, key, real(key, getattr(self, key), lo=0.0, lo_open=True, error=ValueError)
             )
-        lat = real("max_latency", self.max_latency, lo=0.0, error=ValueError)
+        lat = real(
+            "max_latency",
+            self.max_latency,
+            "s",
+            lo=0.0,
+            hi=MAX_LATENCY_S,
+            error=ValueError,
+            label="`max_latency` (--max-latency)",
+        )
         object.__setattr__(self, "max_latency", lat)
         safe = real(
             "safe_torque",
@@ -183,6 +197,7 @@ def controller_sources(
     settings: ExportSettings,
     launch_state: Any,
     config_text: str = "",
+    config_tables: dict[str, Any] | None = None,
 ) -> ControllerSources:
     """Generate every file of the exported controller.
 
@@ -198,6 +213,9 @@ def controller_sources(
         used by ``bfr_init(ctx, NULL)``.
     config_text : str
         The config the motion came from (kept in ``export.json``).
+    config_tables : dict, optional
+        That config's tables (``RobotConfig.to_dict()``), kept in ``export.json`` as
+        ``config_tables`` so that ``replay`` can name what differs from a log's config.
     """
     robot, controller = stabilizer.robot, stabilizer.controller
     x0 = np.asarray(launch_state, dtype=float)
@@ -220,6 +238,8 @@ def controller_sources(
         "design": stabilizer.design.summary(),
         "config": config_text,
     }
+    if config_tables is not None:
+        description["config_tables"] = config_tables
     files["export.json"] = (json.dumps(description, indent=1) + "\n").encode()
     return ControllerSources(files, description)
 

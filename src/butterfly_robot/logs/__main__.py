@@ -45,9 +45,12 @@ def main(argv: list[str] | None = None) -> int:
                 + (f", run {run.run_index} of {len(run.runs)}" if run.runs else "")
             )
     if args.json:
-        from butterfly_robot.cli._output import print_json
+        import json
 
-        print_json({"logs": out})
+        from butterfly_robot.io import to_jsonable
+
+        # Strict JSON, as the CLI prints it (NaN as null).
+        print(json.dumps(to_jsonable({"logs": out}), indent=2, allow_nan=False))
     return code
 
 

@@ -8,9 +8,20 @@ from typing import Any
 
 from butterfly_robot._checks import real
 from butterfly_robot.errors import ConfigError
-from butterfly_robot.model.shapes import Butterfly, Shape
+from butterfly_robot.model.bounds import (
+    FRAME_INERTIA_MAX,
+    FRAME_INERTIA_MIN,
+    GRAVITY_MAX,
+    GRAVITY_MIN,
+    INERTIA_MIN,
+    LENGTH_MAX,
+    LENGTH_MIN,
+    MASS_MAX,
+    MASS_MIN,
+)
+from butterfly_robot.model.shapes import Butterfly, Shape, shape_from_config
 
-__all__ = ["BallParameters", "RobotParameters", "thin_shell_inertia"]
+__all__ = ["BallParameters", "RobotParameters", "parameters_from_tables", "thin_shell_inertia"]
 
 
 def thin_shell_inertia(mass: float, radius: float) -> float:
@@ -18,8 +29,22 @@ def thin_shell_inertia(mass: float, radius: float) -> float:
     return 2.0 / 3.0 * mass * radius**2
 
 
-def _check_positive(key: str, value: object, unit: str) -> float:
-    return real(key, value, unit, lo=0.0, lo_open=True)
+#: Range of each parameter of the ball (:mod:`butterfly_robot.model.bounds`).
+_BALL_RANGES = {
+    "mass": (MASS_MIN, MASS_MAX),
+    "radius": (LENGTH_MIN, LENGTH_MAX),
+    "half_gap": (LENGTH_MIN, LENGTH_MAX),
+    "inertia": (INERTIA_MIN, None),
+}
+
+
+def check_ball_value(key: str, value: object) -> float:
+    """``ball.<key>`` as a float within its physical range, or a ``ConfigError``."""
+    lo, hi = _BALL_RANGES[key]
+    return real(f"ball.{key}", value, _UNITS[key], lo=lo, hi=hi)
+
+
+_UNITS = {"mass": "kg", "radius": "m", "half_gap": "m", "inertia": "kg m^2"}
 
 
 #: Relative slack on the thin-shell bound of the ball inertia (the thesis' table rounds
@@ -52,13 +77,8 @@ class BallParameters:
     inertia_from_shell: bool = False
 
     def __post_init__(self) -> None:
-        for key, unit in (
-            ("mass", "kg"),
-            ("radius", "m"),
-            ("half_gap", "m"),
-            ("inertia", "kg m^2"),
-        ):
-            object.__setattr__(self, key, _check_positive(f"ball.{key}", getattr(self, key), unit))
+        for key in ("mass", "radius", "half_gap", "inertia"):
+            object.__setattr__(self, key, check_ball_value(key, getattr(self, key)))
         if self.half_gap >= self.radius:
             raise ConfigError(
                 f"`ball.radius` = {self.radius!r} m must be larger than `ball.half_gap` = "
@@ -100,12 +120,16 @@ class RobotParameters:
     gravity: float = 9.81
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "frame_inertia", _check_positive("frame.inertia", self.frame_inertia, "kg m^2")
+        jf = real(
+            "frame.inertia",
+            self.frame_inertia,
+            "kg m^2",
+            lo=FRAME_INERTIA_MIN,
+            hi=FRAME_INERTIA_MAX,
         )
-        object.__setattr__(
-            self, "gravity", _check_positive("environment.gravity", self.gravity, "m s^-2")
-        )
+        object.__setattr__(self, "frame_inertia", jf)
+        g = real("environment.gravity", self.gravity, "m s^-2", lo=GRAVITY_MIN, hi=GRAVITY_MAX)
+        object.__setattr__(self, "gravity", g)
         if not isinstance(self.ball, BallParameters):
             raise ConfigError(f"`ball` must be a BallParameters, got {type(self.ball).__name__}")
 
@@ -160,3 +184,41 @@ class RobotParameters:
             * (1 + ball_inertia),
         )
         return replace(self, ball=ball, frame_inertia=self.frame_inertia * (1 + frame_inertia))
+
+
+def parameters_from_tables(data: dict[str, Any]) -> tuple[RobotParameters, tuple[str, ...]]:
+    """The robot of a configuration document's ``[ball]``, ``[frame]`` and
+    ``[environment]`` tables (:mod:`butterfly_robot.config_file`), and the notes the user
+    should see (a ball inertia computed as a thin shell).
+
+    Raises
+    ------
+    ConfigError
+        A bad value, shape or key of those tables.
+    """
+    notes: list[str] = []
+    b = dict(data.get("ball", {}))
+    defaults = BallParameters()
+    mass = b.get("mass", defaults.mass)
+    radius = b.get("radius", defaults.radius)
+    from_shell = "inertia" not in b and ("mass" in b or "radius" in b)
+    if from_shell:
+        # Validate first so that a bad mass is reported as such, not as a bad inertia.
+        mass = check_ball_value("mass", mass)
+        radius = check_ball_value("radius", radius)
+        b["inertia"] = thin_shell_inertia(mass, radius)
+        notes.append(
+            f"ball inertia computed as a thin shell: 2/3 m R_b^2 = {b['inertia']:.4g} kg m^2"
+        )
+    ball = BallParameters(**b, inertia_from_shell=from_shell)
+    frame = dict(data.get("frame", {}))
+    frame_inertia = frame.pop("inertia", RobotParameters.frame_inertia)
+    shape = shape_from_config(frame)
+    env = data.get("environment", {})
+    params = RobotParameters(
+        ball=ball,
+        frame_inertia=frame_inertia,
+        shape=shape,
+        gravity=env.get("gravity", RobotParameters.gravity),
+    )
+    return params, tuple(notes)

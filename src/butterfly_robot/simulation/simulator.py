@@ -32,10 +32,12 @@ from butterfly_robot._version import __version__
 from butterfly_robot.compiled import fall_back_to_interpreted, use_compiled
 from butterfly_robot.errors import CompilerError, ConvergenceError
 from butterfly_robot.model.robot import Robot
-from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
+from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics, on_constraint
 from butterfly_robot.simulation.controllers import Controller, compiled_torque
 from butterfly_robot.simulation.results import Event, SimulationResult
 
+# on_constraint lives in planning.reduced (the state on a VHC); the simulation room, where
+# the package first exposed it, keeps the name.
 __all__ = ["SimulationOptions", "on_constraint", "simulate", "simulate_reduced"]
 
 FloatArray = NDArray[np.float64]
@@ -102,14 +104,28 @@ class SimulationOptions:
             object.__setattr__(self, key, v)
             return v
 
-        num("duration", lo=0.0, lo_open=True)
+        object.__setattr__(
+            self,
+            "duration",
+            real(
+                "duration",
+                self.duration,
+                "s",
+                lo=0.0,
+                lo_open=True,
+                error=ValueError,
+                label="`duration` (--duration)",
+            ),
+        )
         num("sample_dt", lo=0.0, lo_open=True)
         num("rtol", lo=RTOL_MIN, hi=RTOL_MAX)
         num("atol", lo=RTOL_MIN, hi=RTOL_MAX)
         if self.duration / self.sample_dt > MAX_SAMPLES:
             raise ValueError(
-                f"`duration` / `sample_dt` = {self.duration / self.sample_dt:.3g} samples is "
-                f"more than {MAX_SAMPLES:g}; shorten the run or raise `sample_dt`"
+                f"`duration` (--duration) = {self.duration:g} s stores "
+                f"{self.duration / self.sample_dt:.3g} samples (one every `sample_dt` = "
+                f"{self.sample_dt:g} s), more than {MAX_SAMPLES:g} (MAX_SAMPLES); shorten the "
+                f"run to at most {MAX_SAMPLES * self.sample_dt:g} s or raise `sample_dt`"
             )
         if self.method not in METHODS:
             raise ValueError(
@@ -130,12 +146,6 @@ class SimulationOptions:
 
 class _NonFinite(Exception):
     pass
-
-
-def on_constraint(reduced: ReducedDynamics, varphi: float, varphi_dot: float) -> FloatArray:
-    """Public state on the VHC: ``(Theta, varphi, Theta' varphi_dot, varphi_dot)``."""
-    c = reduced.coefficients(np.array(varphi))
-    return np.array([float(c["Theta"]), varphi, float(c["Theta_prime"]) * varphi_dot, varphi_dot])
 
 
 class _Model:
