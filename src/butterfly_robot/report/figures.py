@@ -402,8 +402,9 @@ VERDICT_COLOURS = {
 PARTS = (("|y|", "rad"), ("|y_dot|", "rad/s"), ("|I|", "rad^2/s^2"))
 #: Periods of the long run drawn against the phase.
 LAST_PERIODS = 5
-#: Time bins of the long run's envelopes (a 600 s run has 30 000 samples).
-ENVELOPE_BINS = 1500
+#: Time bins of the long run's envelopes (a 600 s run has 30 000 samples; a panel is
+#: about 500 pixels wide).
+ENVELOPE_BINS = 500
 #: Smallest transverse error over its tolerance drawn: below, the error is irrelevant
 #: (the start on the orbit would stretch the log axis over many decades).
 ERROR_FLOOR = 1e-3
