@@ -19,6 +19,7 @@ from butterfly_robot.cli.main import main
 from butterfly_robot.loop import SIGMA_ACC_RADIUS
 from butterfly_robot.planning import plan
 from butterfly_robot.report.figures import FIGURES
+from butterfly_robot.report.study import run_study
 from butterfly_robot.studies.recommend import RECOMMENDED_I_SATURATION
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -26,11 +27,34 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
+def _reproduced(tmp_path_factory):
+    """``reproduce --quick`` on the defaults: the report folder and the study behind it."""
+    import importlib
+
+    # The module, not the function ``butterfly_robot.report.reproduce`` of the package.
+    rep = importlib.import_module("butterfly_robot.report.reproduce")
     out = tmp_path_factory.mktemp("rep") / "report"
     export = out.parent / "recommended.toml"
-    assert main(["reproduce", "--quick", "--out", str(out), "--export", str(export)]) == 0
-    return out
+    studies = []
+
+    def keep(*args, **kwargs):
+        studies.append(run_study(*args, **kwargs))
+        return studies[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rep, "run_study", keep)
+        assert main(["reproduce", "--quick", "--out", str(out), "--export", str(export)]) == 0
+    return out, studies[0]
+
+
+@pytest.fixture(scope="module")
+def report(_reproduced):
+    return _reproduced[0]
+
+
+@pytest.fixture(scope="module")
+def study(_reproduced):
+    return _reproduced[1]
 
 
 def test_report_files(report):
@@ -177,10 +201,24 @@ def test_report_in_a_real_browser(report, tmp_path):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto((report / "index.html").resolve().as_uri())
         page.wait_for_load_state("load")
-        widths = page.eval_on_selector_all(
-            "img", "els => els.map(e => e.complete && e.naturalWidth)"
+        images = page.eval_on_selector_all(
+            "img",
+            "els => els.map(e => [e.complete && e.naturalWidth, e.naturalHeight, e.alt])",
         )
-        assert len(widths) == len(FIGURES) and all(w and w > 0 for w in widths)
+        # Every figure, the new ones of both motions too, is on the page, loaded (no
+        # broken image: a broken one has no natural size) and has its alt text.
+        assert len(images) == len(FIGURES)
+        assert all(w and w > 0 and h > 0 for w, h, _ in images), images
+        alts = [alt for _, _, alt in images]
+        assert alts == [name.replace("_", " ").capitalize() for name in FIGURES]
+        for name in (
+            "configured_motion_long_realistic_run",
+            "configured_motion_monte_carlo",
+            "configured_vs_recommended_motion",
+            "recommended_motion_long_realistic_run",
+            "recommended_motion_monte_carlo",
+        ):
+            assert name in FIGURES
         assert page.locator("canvas#robot").count() == 1
         t0 = page.inner_text("#time")
         img0 = page.evaluate("document.getElementById('robot').toDataURL()")
@@ -232,3 +270,211 @@ def test_steps_beside_each_other_give_the_same_report(report, tmp_path, monkeypa
     assert forked == serial
     for png in sorted((report / "figures").glob("*.png")):
         assert png.read_bytes() == (out / "figures" / png.name).read_bytes(), png.name
+
+
+# --- No figure without data -------------------------------------------------------------
+
+
+def _finite(values) -> bool:
+    a = np.asarray(values, dtype=float)
+    return a.size > 0 and bool(np.any(np.isfinite(a)))
+
+
+def _holds_data(ax) -> bool:
+    """``ax`` draws data: a line in data coordinates (reference lines such as
+    ``axhline`` are in axes coordinates along one side, or marked ``gid="reference"``),
+    a bar of non-zero height, a collection (points, segments, areas) or an image, with
+    finite values."""
+    for line in ax.get_lines():
+        if line.get_gid() == "reference" or line.get_transform() != ax.transData:
+            continue
+        x, y = line.get_xdata(), line.get_ydata()
+        if _finite(np.asarray(x, dtype=float) + np.asarray(y, dtype=float)):
+            return True
+    for patch in ax.patches:  # a bar of zero length (either way: bar or barh) is no data
+        w = getattr(patch, "get_width", lambda: 0.0)()
+        h = getattr(patch, "get_height", lambda: 0.0)()
+        if np.isfinite(w * h) and w * h != 0:
+            return True
+    for coll in ax.collections:
+        offsets = np.asarray(coll.get_offsets(), dtype=float)
+        if offsets.size and _finite(offsets.sum(axis=1)):
+            return True
+        if any(_finite(p.vertices.sum(axis=1)) for p in coll.get_paths() if len(p.vertices)):
+            return True
+    return any(_finite(im.get_array()) for im in ax.images)
+
+
+def _says_why(ax) -> str:
+    """The note of an axis that has nothing to draw ("" if none)."""
+    return " ".join(t.get_text() for t in ax.texts if t.get_gid() == "no-data").strip()
+
+
+def _empty_axes(fig, allow_notes: bool) -> list[str]:
+    bad = []
+    for k, ax in enumerate(fig.axes):
+        if not ax.get_visible() or (not ax.axison and not ax.texts):
+            continue
+        if _holds_data(ax):
+            continue
+        if allow_notes and _says_why(ax):
+            continue
+        bad.append(f"axis {k} ({ax.get_title() or ax.get_ylabel()!r})")
+    return bad
+
+
+def _failed_run(run, finite_samples):
+    """``run`` as if it had failed after ``finite_samples`` samples (the next one
+    non-finite, as an integration that blew up)."""
+    from dataclasses import replace
+
+    k = finite_samples + 1
+    states = np.array(run.states[:k], dtype=float)
+    states[finite_samples:] = np.nan
+    verdict = {**run.metadata["verdict"], "verdict": "failed", "verdict_reason": "blew up"}
+    return replace(
+        run,
+        status="failed",
+        message="the state became non-finite",
+        **{f: np.array(getattr(run, f)[:k]) for f in ("t", "u", "normal_force", "friction_force")},
+        states=states,
+        energy=np.array(run.energy[:k]),
+        vhc_error=np.array(run.vhc_error[:k]),
+        iom_error=np.array(run.iom_error[:k]),
+        metadata={**run.metadata, "verdict": verdict},
+    )
+
+
+def _runs_fail(study):
+    """The defaults' study as on a robot whose runs all fail: both long runs fail early
+    (the recommended one at its first step) and every Monte-Carlo run leaves the orbit."""
+    from dataclasses import replace
+
+    def off(rr):
+        kinds = ("slipped", "rolled_back", "failed", "contact_lost", "torque_saturated")
+        runs = tuple(
+            replace(r, verdict=kinds[i % len(kinds)], last_period_max=(math.nan,) * 3)
+            for i, r in enumerate(rr.runs)
+        )
+        return replace(rr, runs=runs)
+
+    return replace(
+        study,
+        realistic=_failed_run(study.realistic, 3),
+        robustness=off(study.robustness),
+        recommended_realistic=_failed_run(study.recommended_realistic, 1),
+        recommended_robustness=off(study.recommended_robustness),
+    )
+
+
+def _no_motion(study):
+    """The defaults' study as on a robot with no admissible motion: no orbit, stabilizer
+    or runs of the configured motion, no recommended motion."""
+    from dataclasses import replace
+
+    from butterfly_robot.studies.recommend import RecommendedMotion
+
+    return replace(
+        study,
+        interval=None,
+        orbit=None,
+        portrait=None,
+        open_loop=None,
+        stabilizer=None,
+        stabilized=None,
+        realistic=None,
+        robustness=None,
+        recommended=RecommendedMotion(study.recommended.design, None),
+        recommended_orbit=None,
+        recommended_stabilizer=None,
+        recommended_realistic=None,
+        recommended_robustness=None,
+        recommended_feasibility=None,
+    )
+
+
+@pytest.mark.parametrize("case", ["defaults", "runs_fail", "no_motion"])
+def test_no_figure_without_data(study, case):
+    """Every figure of FIGURES, drawn for the defaults, has data on every axis; drawn
+    for a robot whose runs all failed, or that has no motion at all, every axis has data
+    or says in its own area why it has none. So an empty plot cannot come back."""
+    import matplotlib.pyplot as plt
+
+    s = {"defaults": lambda s: s, "runs_fail": _runs_fail, "no_motion": _no_motion}[case](study)
+    problems = {}
+    for name, fn in FIGURES.items():
+        fig = fn(s)
+        try:
+            bad = _empty_axes(fig, allow_notes=case != "defaults")
+        finally:
+            plt.close(fig)
+        if bad:
+            problems[name] = bad
+    assert problems == {}, problems
+
+
+def _scatter_points(ax):
+    """``(in data coordinates, at the top edge)``: the runs drawn on a Monte-Carlo panel."""
+    inside, top = [], []
+    for coll in ax.collections:
+        xy = np.asarray(coll.get_offsets(), dtype=float)
+        if coll.get_offset_transform() == ax.transData:
+            inside.append(xy)
+        else:
+            top.append(xy)
+    cat = lambda a: np.concatenate(a) if a else np.zeros((0, 2))  # noqa: E731
+    return cat(inside), cat(top)
+
+
+def _mixed(study):
+    """The defaults' study with every other Monte-Carlo run off the orbit (slipped)."""
+    from dataclasses import replace
+
+    def mix(rr):
+        runs = tuple(replace(r, verdict="slipped") if i % 2 else r for i, r in enumerate(rr.runs))
+        return replace(rr, runs=runs)
+
+    return replace(
+        study,
+        robustness=mix(study.robustness),
+        recommended_robustness=mix(study.recommended_robustness),
+    )
+
+
+@pytest.mark.parametrize("case", ["defaults", "runs_fail", "mixed"])
+def test_monte_carlo_figure_draws_every_run(study, case):
+    """Each panel of the Monte-Carlo figures draws every run: those on the orbit at
+    their last-period maximum over the tolerance, the others at the top edge (and the
+    legend says so); the hold factor k99 is marked where it is finite; the bar of
+    verdicts counts every run."""
+    import matplotlib.pyplot as plt
+
+    from butterfly_robot.report.figures import configured_monte_carlo, recommended_monte_carlo
+
+    s = {"defaults": lambda s: s, "runs_fail": _runs_fail, "mixed": _mixed}[case](study)
+    for fn, rr in (
+        (configured_monte_carlo, s.robustness),
+        (recommended_monte_carlo, s.recommended_robustness),
+    ):
+        ratios = np.array([r.hold_ratios() for r in rr.runs])
+        hf = rr.hold_factor()
+        fig = fn(s)
+        try:
+            panels, bars = fig.axes[:3], fig.axes[3]
+            for j, ax in enumerate(panels):
+                inside, top = _scatter_points(ax)
+                on = np.isfinite(ratios[:, j])
+                assert len(inside) + len(top) == len(rr.runs)
+                assert len(top) == int(np.sum(~on))
+                np.testing.assert_allclose(np.sort(inside[:, 1]), np.sort(ratios[on, j]))
+                levels = [line.get_ydata()[0] for line in ax.get_lines()]
+                assert 1.0 in levels  # the tolerance
+                if math.isfinite(hf.k99):
+                    assert hf.k99 in levels
+            heights = [p.get_width() for p in bars.patches]
+            assert sum(heights) == len(rr.runs)
+            legend = " ".join(t.get_text() for t in fig.legends[0].get_texts())
+            assert ("top edge" in legend) == bool(np.any(~np.isfinite(ratios)))
+            assert "k99" in legend
+        finally:
+            plt.close(fig)
