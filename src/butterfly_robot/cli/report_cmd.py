@@ -34,6 +34,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             export=args.export,
             progress=say,
             executor=executor,
+            runs=args.runs,
         )
     print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
     rec = res.summary.get("recommended") or {}
@@ -49,9 +50,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         )
         if args.export:
             print(f"wrote {args.export}")
-    else:
-        print(f"no recommended motion: {(rec.get('design') or {}).get('message')}")
-    return 0
+        return 0
+    # A valid robot with no admissible motion is a result (the page says why), not bad
+    # input: exit 1 (docs/reliability.md).
+    print(f"no recommended motion: {(rec.get('design') or {}).get('message')}")
+    return 1
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
@@ -99,6 +102,13 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         "--export",
         metavar="FILE",
         help="write the recommended motion as a config (a new file; also in DIR/recommended.toml)",
+    )
+    p.add_argument(
+        "--runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs of the recommended motion's realistic Monte-Carlo (default 200; 4 with --quick)",
     )
     add_cluster_arguments(p)
     p.add_argument(

@@ -333,6 +333,8 @@ class _Problem:
         self.n = x0.size
         self.objective, self.cons, self.robust, self.progress = objective, cons, robust, progress
         self.cache: dict[tuple[float, ...], dict[str, float]] = {}
+        #: Why a candidate has no rolling orbit (on some plant), by the cache's key.
+        self.reasons: dict[tuple[float, ...], str] = {}
         self.plant_bases: list[ReducedDynamics] = []
         self.radius_bases: list[ReducedDynamics] = []
         if robust is not None:
@@ -366,6 +368,9 @@ class _Problem:
         launches = [float(z[n]), float(z[n]) * (1 - e), float(z[n]) * (1 + e)]
         per_plant = [plant_margins(b.with_parameters(z[:n]), launches) for b in self.plant_bases]
         m = worst_case([mm for pm in per_plant for mm in pm])
+        reason = self._no_orbit_reason(z, per_plant, launches, rset)
+        if reason is not None:
+            self.reasons[tuple(np.round(z, 12))] = reason
         if "friction" in m and self.radius_bases:
             bases = [self.plant_bases[0], *self.radius_bases]
             orbits = [plant_orbit(b.with_parameters(z[:n]), float(z[n])) for b in bases]
@@ -379,6 +384,38 @@ class _Problem:
             )
         return m
 
+    def where(self, z: FloatArray) -> str:
+        """The candidate ``z`` in words: its coefficients and launch speed."""
+        coef = ", ".join(f"{v:.4g}" for v in z[: self.n])
+        name = "c" if self.family == "sine" else "coefficients"
+        return f"{name} = {coef}, launch {float(z[self.n]):.4g} rad/s"
+
+    def _no_orbit_reason(
+        self,
+        z: FloatArray,
+        per_plant: list[list[dict[str, float]]],
+        launches: list[float],
+        rset: MismatchSet,
+    ) -> str | None:
+        """Why the robust candidate ``z`` has no rolling orbit on every plant and launch
+        (``None`` if it has one): the first plant that has none, named."""
+        errors = rset.errors()
+        for i, pm in enumerate(per_plant):
+            plant = _plant_name(errors[i], i, len(per_plant))
+            for launch, mm in zip(launches, pm, strict=True):
+                if mm["alpha_min"] <= 0:
+                    return (
+                        f"the VHC is singular (alpha_min = {mm['alpha_min']:.3g} <= 0) on "
+                        f"{plant} at {self.where(z)}"
+                    )
+                if "friction" not in mm:
+                    need = mm.get("min_launch_speed", math.nan)
+                    return (
+                        f"the launch {launch:.4g} rad/s does not roll one way on {plant} "
+                        f"(it needs more than {need:.4g} rad/s) at {self.where(z)}"
+                    )
+        return None
+
     def metrics_at(self, z: FloatArray) -> dict[str, float]:
         key = tuple(np.round(z, 12))
         if key not in self.cache:
@@ -386,6 +423,9 @@ class _Problem:
                 self.cache[key] = evaluate_design(
                     self.base.with_parameters(z[: self.n]), float(z[self.n])
                 )[0]
+                reason = _nominal_no_orbit_reason(self.cache[key], float(z[self.n]))
+                if reason is not None:
+                    self.reasons[key] = f"{reason} at {self.where(z)}"
             else:
                 self.cache[key] = self._robust_metrics(z, self.robust)
             if self.progress is not None:
@@ -444,7 +484,8 @@ _WORKER_PROBLEM: list[tuple[tuple[Any, ...], _Problem]] = []
 
 
 def _design_task(key: tuple[Any, ...], method: str, args: tuple[Any, ...]) -> tuple[Any, Any]:
-    """``problem.<method>(*args)`` in a worker and the metrics it computed."""
+    """``problem.<method>(*args)`` in a worker and the metrics it computed (with the
+    reasons of those without a rolling orbit)."""
     from butterfly_robot.model.robot import Robot
 
     if not _WORKER_PROBLEM or _WORKER_PROBLEM[0][0] != key:
@@ -454,7 +495,8 @@ def _design_task(key: tuple[Any, ...], method: str, args: tuple[Any, ...]) -> tu
     prob = _WORKER_PROBLEM[0][1]
     before = set(prob.cache)
     out = getattr(prob, method)(*args)
-    return out, {k: v for k, v in prob.cache.items() if k not in before}
+    new = {k: v for k, v in prob.cache.items() if k not in before}
+    return out, (new, {k: prob.reasons[k] for k in new if k in prob.reasons})
 
 
 def _in_tasks(
@@ -477,7 +519,8 @@ def _in_tasks(
             "time they ran; run the design in one process (parallel=False)"
         )
     results = []
-    for res, new in out.results:
+    for res, (new, reasons) in out.results:
+        prob.reasons.update({k: v for k, v in reasons.items() if k not in prob.cache})
         prob.cache.update({k: v for k, v in new.items() if k not in prob.cache})
         results.append(res)
     if prob.progress is not None:
@@ -572,16 +615,32 @@ def design_vhc(
     names = _constraint_names(cons, "friction" in m)
     if not feasible:
         # Name what blocks the least infeasible candidate that had a rolling orbit.
-        with_orbit = [mm for mm in cache.values() if "friction" in mm]
+        with_orbit = [(k, mm) for k, mm in cache.items() if "friction" in mm]
         if with_orbit:
-            m = max(with_orbit, key=lambda mm: min(_constraint_values(mm, cons)))
+            key, m = max(with_orbit, key=lambda e: min(_constraint_values(e[1], cons)))
+            z = np.asarray(key, dtype=float)
             vals = _constraint_values(m, cons)
             names = _constraint_names(cons, True)
-        bad = [nm for nm, v in zip(names, vals, strict=False) if v < -1e-6]
+            bad = [_violation(nm, m, cons) for nm, v in zip(names, vals, strict=False) if v < -1e-6]
+            why = (
+                f"no motion of the {family} family keeps the margins: "
+                + "; ".join(bad)
+                + f" at the least infeasible candidate ({prob.where(z)})"
+            )
+        else:
+            # No candidate rolls (on every plant): say why, at the scan's best candidate.
+            reason = prob.reasons.get(tuple(np.round(z, 12)))
+            if reason is None and prob.reasons:
+                reason = next(iter(prob.reasons.values()))
+            why = (
+                f"no motion of the {family} family has a rolling orbit"
+                + (" on every plant of the mismatch set" if robust is not None else "")
+                + f" among the {len(cache)} candidates"
+                + (f"; e.g. {reason}" if reason else "")
+            )
         return DesignResult(
             False,
-            "no feasible design found: violated " + ", ".join(bad) + " (relax the constraints or "
-            "change the family)",
+            "no feasible design found: " + why + " (relax the constraints or change the family)",
             family,
             None,
             float(z[n]),
@@ -621,6 +680,57 @@ def design_vhc(
         converged,
         robust,
     )
+
+
+def _plant_name(errors: FloatArray, index: int, count: int) -> str:
+    """A plant of a mismatch set in words: "the nominal plant" or its relative errors."""
+    if not np.any(errors):
+        return "the nominal plant"
+    names = ("ball mass", "ball radius", "ball inertia", "frame inertia")
+    errs = ", ".join(f"{nm} {100 * e:+.3g} %" for nm, e in zip(names, errors, strict=True) if e)
+    return f"plant {index + 1} of {count} ({errs})"
+
+
+def _nominal_no_orbit_reason(m: dict[str, float], launch: float) -> str | None:
+    """Why a candidate of a nominal design has no rolling orbit (``None`` if it has one)."""
+    if "friction" in m:
+        return None
+    if m["alpha_min"] <= 0:
+        return f"the VHC is singular (alpha_min = {m['alpha_min']:.3g} <= 0)"
+    need = m.get("min_launch_speed", math.nan)
+    if launch <= need:
+        return f"the launch is below the minimal launch speed {need:.4g} rad/s"
+    return "the orbit through the launch could not be computed"
+
+
+def _violation(name: str, m: dict[str, float], cons: DesignConstraints) -> str:
+    """One violated constraint with its numbers (the worst plant's, if robust)."""
+    if name == "|u| <= torque limit" and cons.torque_limit is not None:
+        return (
+            f"torque {m['torque']:.3g} N m, {m['torque'] / cons.torque_limit:.2g} times the "
+            f"limit {cons.torque_limit:.3g} N m"
+        )
+    if name == "mu <= mu_max" and cons.mu_max is not None:
+        return f"friction need {m['friction']:.3g} above mu_max = {cons.mu_max:.3g}"
+    if name == "varphi_dot >= speed margin":
+        return (
+            f"slowest ball speed {m['speed_min']:.3g} rad/s below the speed margin "
+            f"{cons.speed_margin:.3g} rad/s"
+        )
+    if name == "F_n >= margin":
+        return (
+            f"smallest normal force {m['normal_force_min']:.3g} N below the margin "
+            f"{cons.normal_force_margin:.3g} N"
+        )
+    if name == "alpha >= margin":
+        return f"alpha_min = {m['alpha_min']:.3g} not above the margin {cons.alpha_margin:.3g}"
+    if name == "centre/saddle pattern":
+        return "no centre/saddle pattern (the ball would not roll over the saddles)"
+    if name == "period >= period_min" and cons.period_min is not None:
+        return f"period {m['period']:.3g} s below period_min = {cons.period_min:.3g} s"
+    if name == "period <= period_max" and cons.period_max is not None:
+        return f"period {m['period']:.3g} s above period_max = {cons.period_max:.3g} s"
+    return name
 
 
 def _padded(vals: list[float], n: int) -> list[float]:

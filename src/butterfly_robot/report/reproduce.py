@@ -30,7 +30,7 @@ from butterfly_robot.report.animation import animation_data, player_html
 from butterfly_robot.report.figures import FIGURES
 from butterfly_robot.report.study import Study, run_study
 
-__all__ = ["ReproduceResult", "reproduce", "summary_of"]
+__all__ = ["ReproduceResult", "configured_motion_note", "reproduce", "summary_of"]
 
 #: Seconds of the recommended motion's realistic run in the report's animation.
 ANIMATION_S = 20.0
@@ -297,6 +297,22 @@ def _key_numbers(s: dict[str, Any]) -> list[tuple[str, Any]]:
     return rows
 
 
+def configured_motion_note(summary: dict[str, Any]) -> str | None:
+    """Why the configured motion has no orbit on this robot, or ``None`` if it has one."""
+    fe = summary["feasibility"]
+    if summary.get("orbit") is not None:
+        return None
+    if fe["alpha_min"] <= 0 or fe["singular_points_rad"]:
+        return (
+            f"the configured VHC is singular on this robot (alpha_min = {fe['alpha_min']:.3g} "
+            "<= 0): no orbit, no runs of it"
+        )
+    return (
+        "the configured launch does not roll one way on this robot: it needs "
+        f"|varphi_dot0| > {fe['min_launch_speed_rad_s']:.4g} rad/s (no orbit, no runs of it)"
+    )
+
+
 def _recommended_note(summary: dict[str, Any]) -> str:
     rec = summary.get("recommended") or {}
     design = rec.get("design") or {}
@@ -332,6 +348,11 @@ def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str,
         "config. A run is <em>held</em> when, over its last period, the transverse error "
         "stays within the <code>[hold]</code> tolerances.</p>",
         _recommended_note(summary),
+        *(
+            [f"<p><strong>The configured motion:</strong> {html.escape(why)}.</p>"]
+            if (why := configured_motion_note(summary)) is not None
+            else []
+        ),
         "<table><tr><th>quantity</th><th>configured motion</th><th>recommended motion</th></tr>",
     ]
     parts += [
@@ -375,8 +396,12 @@ def reproduce(
     export: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     executor: Executor | None = None,
+    runs: int | None = None,
 ) -> ReproduceResult:
     """Run the study for ``config`` and write the report folder ``out``.
+
+    ``runs`` sets the recommended motion's Monte-Carlo runs (default
+    :data:`~butterfly_robot.report.study.RECOMMENDED_RUNS`: 200, 4 with ``quick``).
 
     ``export`` names a new file for the recommended motion's config (TOML); it must
     not exist (checked before the study). The report folder holds a copy,
@@ -419,6 +444,7 @@ def reproduce(
             progress=lambda n, i, k: say(f"[{i}/{k}] {n}"),
             executor=executor,
             on_configured=start_figures,
+            runs=runs,
         )
         say("figures")
         drawn = figures[0].result() if figures else draw_figures(study)

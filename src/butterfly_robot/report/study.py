@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from butterfly_robot._background import Background
+from butterfly_robot._checks import integer
 from butterfly_robot._interrupt import check as check_interrupt
 from butterfly_robot.config import RobotConfig
 from butterfly_robot.control import Stabilizer, stabilizer_from_config
@@ -87,6 +88,8 @@ STEPS = (
 #: The recommended motion's realistic run and Monte-Carlo (full mode, quick mode).
 RECOMMENDED_RUN_S = (600.0, 5.0)
 RECOMMENDED_RUNS = (200, 4)
+#: Most runs ``reproduce --runs`` takes for the recommended motion's Monte-Carlo.
+RECOMMENDED_RUNS_MAX = 10_000
 RECOMMENDED_RUN_DURATION_S = (20.0, 2.0)
 #: The Monte-Carlo spread of the recommended motion (as the hold-the-orbit issue asks).
 RECOMMENDED_THETA_ERROR = 0.05
@@ -252,8 +255,12 @@ def run_study(
     progress: Callable[[str, int, int], None] | None = None,
     executor: Executor | None = None,
     on_configured: Callable[[Study], None] | None = None,
+    runs: int | None = None,
 ) -> Study:
     """Run every step of the study for ``config``; ``quick`` shortens the runs.
+
+    ``runs`` is the number of runs of the recommended motion's Monte-Carlo (default
+    :data:`RECOMMENDED_RUNS`, 200 or 4 with ``quick``).
 
     ``executor`` runs the Monte-Carlos and the design's COBYLA starts (default: a local
     process pool; see
@@ -299,8 +306,10 @@ def run_study(
     # The recommended motion's design needs nothing of the configured motion's steps,
     # which leave a core idle: it starts now, beside them, in a forked child
     # (collected at the step "recommended_design").
+    if runs is not None:
+        runs = integer("runs", runs, lo=1, hi=RECOMMENDED_RUNS_MAX, label="`runs` (--runs)")
     with Background(design, enabled=fork) as designing:
-        return _run_study(config, quick, step, timings, executor, on_configured, designing)
+        return _run_study(config, quick, step, timings, executor, on_configured, designing, runs)
 
 
 def _run_study(
@@ -311,6 +320,7 @@ def _run_study(
     executor: Executor | None,
     on_configured: Callable[[Study], None] | None,
     designing: Background[RecommendedMotion],
+    runs: int | None = None,
 ) -> Study:
     fork = executor is None
     params = config.params
@@ -444,7 +454,7 @@ def _run_study(
         rec_stab = stabilizer_from_config(rc, control_rate=rec_opts.control_rate)
         x0r = on_constraint(rec_stab.reduced, rc.launch.varphi, rc.launch.varphi_dot)
         rec_spec = RobustnessSpec(
-            runs=RECOMMENDED_RUNS[mode],
+            runs=RECOMMENDED_RUNS[mode] if runs is None else runs,
             seed=0,
             duration=RECOMMENDED_RUN_DURATION_S[mode],
             theta_error=RECOMMENDED_THETA_ERROR,
