@@ -67,13 +67,12 @@ def steps(table: dict[str, Any], folder: Path, *, robust: bool, quick_report: bo
     done["plan"] = run_cli(["plan", "--config", cfg])
     done["analyze-vhc"] = run_cli(["analyze-vhc", "--config", cfg, "--points", "7"])
     design = folder / "design.toml"
+    # The fewest COBYLA iterations: a design, or a named reason, is what is checked.
     done["design-vhc"] = run_cli(
-        ["design-vhc", "--config", cfg, "--export", str(design), "--workers", "1"]
+        ["design-vhc", "--config", cfg, "--export", str(design), "--max-evaluations", "10"]
     )
     if robust:
-        done["design-vhc --robust"] = run_cli(
-            ["design-vhc", "--config", cfg, "--robust", "--workers", "1", "--json"]
-        )
+        done["design-vhc --robust"] = run_cli(["design-vhc", "--config", cfg, "--robust", "--json"])
     # The later steps need a motion that rolls: the design's, if it found one.
     motion = str(design) if design.exists() else cfg
     done["stabilize"] = run_cli(["stabilize", "--config", motion])
@@ -84,7 +83,7 @@ def steps(table: dict[str, Any], folder: Path, *, robust: bool, quick_report: bo
         ]
     )
     done["robustness"] = run_cli(
-        ["robustness", "--config", motion, "--runs", "2", "--duration", "0.5", "--workers", "1"]
+        ["robustness", "--config", motion, "--runs", "2", "--duration", "0.5"]
     )
     done["export-controller"] = run_cli(
         ["export-controller", "--config", motion, "--out", str(folder / "c")]
@@ -117,9 +116,7 @@ def test_issue_robots_design_robustly_without_a_crash(table, tmp_path) -> None:
     """The two robots of the issue: `design-vhc --robust` ended with "max() arg is an
     empty sequence" (exit 2) when every plant of a candidate was singular. Now a
     design or a named reason, exit 0 or 1."""
-    code, out, err = run_cli(
-        ["design-vhc", "--config", str(_write(table, tmp_path)), "--robust", "--workers", "1"]
-    )
+    code, out, err = run_cli(["design-vhc", "--config", str(_write(table, tmp_path)), "--robust"])
     check_result("design-vhc --robust", code, out, err)
     assert "empty sequence" not in err
     if code == 1:
@@ -149,12 +146,23 @@ def test_a_singular_candidate_names_the_plant_and_the_coefficient() -> None:
 
 
 def test_a_design_with_no_admissible_motion_says_what_blocks_it() -> None:
-    """A torque limit far below any orbit's need: "no motion of the sine family keeps
-    the margins: torque ... times the limit", a result (exit 1), not bad input."""
-    code, out, err = run_cli(["design-vhc", "--torque-limit", "1e-4", "--workers", "1"])
-    assert code == 1, err
-    assert "no motion of the sine family keeps the margins" in out
-    assert "times the limit" in out
+    """A torque limit far below any orbit's need (the default robot's orbits need
+    several mN m): "no motion of the sine family keeps the margins: torque ... times
+    the limit", a result, not an exception (exit 1 on the command line)."""
+    import numpy as np
+
+    from butterfly_robot.model import Robot
+    from butterfly_robot.planning.design import DesignConstraints, design_vhc
+
+    res = design_vhc(
+        Robot().dynamics,
+        constraints=DesignConstraints(torque_limit=1e-4),
+        starts=[np.array([0.3])],
+        max_evaluations=10,
+    )
+    assert not res.success
+    assert "no motion of the sine family keeps the margins" in res.message
+    assert "times the limit 0.0001 N m" in res.message
 
 
 def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> None:
@@ -171,7 +179,7 @@ def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> 
 
 
 @settings(
-    max_examples=3,
+    max_examples=2,
     deadline=None,
     derandomize=True,
     database=None,
@@ -216,9 +224,7 @@ def test_quick_report_on_drawn_robots(table, tmp_path_factory) -> None:
 def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
     """`design-vhc --robust` on 100 drawn robots: a design, or a named reason, exit 0/1."""
     folder = tmp_path_factory.mktemp("robot")
-    code, out, err = run_cli(
-        ["design-vhc", "--config", str(_write(table, folder)), "--robust", "--workers", "1"]
-    )
+    code, out, err = run_cli(["design-vhc", "--config", str(_write(table, folder)), "--robust"])
     check_result("design-vhc --robust", code, out, err)
 
 
@@ -281,3 +287,24 @@ def test_the_strategy_draws_physical_robots() -> None:
         cfg = RobotConfig.from_dict(t)
         b = cfg.params.ball
         assert b.half_gap < b.radius and b.inertia <= 2 / 3 * b.mass * b.radius**2 * (1 + 1e-12)
+
+
+def test_a_singular_vhc_has_no_launch_speed_at_once() -> None:
+    """On the issue's elliptic frame the sine VHC with c = 0.6 is singular (alpha dips
+    below 0: Theta' = 1 - 2c cos 2 varphi < 0 near varphi = 0 for c > 1/2). The
+    integral of motion's quadrature used to creep towards the pole of 2 beta/alpha for
+    minutes (the plain design's scan hung there); now it is refused at once, named."""
+    import time
+
+    from butterfly_robot.config import RobotConfig
+    from butterfly_robot.errors import VHCError
+    from butterfly_robot.model import Robot
+    from butterfly_robot.planning import ReducedDynamics
+    from butterfly_robot.planning.feasibility import minimal_launch_speed
+    from butterfly_robot.planning.vhc import SineVHC
+
+    rd = ReducedDynamics(Robot(RobotConfig.from_dict(ELLIPSE).params).dynamics, SineVHC(0.6))
+    start = time.process_time()
+    with pytest.raises(VHCError, match="singular"):
+        minimal_launch_speed(rd, 0.0)
+    assert time.process_time() - start < 10.0

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from butterfly_robot._checks import integer, real
-from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.errors import ConvergenceError, VHCError
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.feasibility import (
     _thesis_pattern,
@@ -243,7 +243,12 @@ def evaluate_design(
     if metrics["alpha_min"] <= 0:
         return metrics, None
     metrics["pattern"] = float(_thesis_pattern(find_equilibria(reduced, 0.0)))
-    metrics["min_launch_speed"] = minimal_launch_speed(reduced, 0.0)
+    try:
+        metrics["min_launch_speed"] = minimal_launch_speed(reduced, 0.0)
+    except VHCError:
+        # alpha dips to zero between the samples above: singular after all.
+        metrics["alpha_min"] = min(metrics["alpha_min"], 0.0)
+        return metrics, None
     if launch_speed <= metrics["min_launch_speed"]:
         return metrics, None
     try:
@@ -445,7 +450,10 @@ class _Problem:
         margin above the minimal launch speed (``value`` is the objective if feasible,
         the largest violation otherwise)."""
         if self.robust is None:
-            vmin = minimal_launch_speed(self.base.with_parameters(s), 0.0)
+            try:
+                vmin = minimal_launch_speed(self.base.with_parameters(s), 0.0)
+            except VHCError:
+                vmin = 0.0  # singular: no launch rolls (metrics_at records why)
         else:
             # The slowest launch of the slowest-to-start plant must still roll (a launch
             # at rest never rolls: only the plant's own metrics are computed).

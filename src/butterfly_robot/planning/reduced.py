@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.errors import ConvergenceError, VHCError
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.model.dynamics import Dynamics
 from butterfly_robot.planning.vhc import VHC, CustomVHC, check_one_directional
@@ -279,11 +279,26 @@ class _PeriodQuadrature:
         return self.sol.sol  # another SciPy: its own evaluation
 
 
+#: Contact angles per period on which :func:`_integrate_period` checks ``alpha > 0``.
+SINGULAR_SCAN_POINTS = 1025
+
+
 def _integrate_period(reduced: ReducedDynamics, varphi0: float) -> _PeriodQuadrature:
     geo = reduced.dynamics.geometry
     phi0 = float(geo.phi_from_varphi(varphi0))
     phi_end = float(geo.phi_from_varphi(varphi0 + reduced.period))
     p = reduced.parameter_values
+    # psi' = 2 beta / alpha g' is unbounded where alpha vanishes: the integrator would
+    # creep towards the pole for ever (minutes per candidate of a design scan). A VHC
+    # singular on this robot has no integral of motion; say so at once.
+    alpha = reduced.coefficients_phi(np.linspace(phi0, phi_end, SINGULAR_SCAN_POINTS))["alpha"]
+    if not float(np.min(alpha)) > 0:
+        raise VHCError(
+            f"the VHC is singular on this robot: alpha (the coefficient of varphi_ddot) "
+            f"reaches {float(np.min(alpha)):.3g} <= 0 over the period, so no orbit and no "
+            "launch speed exist; choose a VHC with alpha > 0 (`butterfly-robot plan` "
+            "reports alpha, `analyze-vhc` the admissible c of the sine family)"
+        )
 
     f_quad = reduced.fast("quad")
 
