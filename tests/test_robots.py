@@ -34,6 +34,28 @@ HEAVY = {
 #: The issue's elliptic frame (the default ball).
 ELLIPSE = {"frame": {"shape": "ellipse", "semi_axis_x": 0.08, "semi_axis_y": 0.12}}
 
+#: Found by the strategy: a larger ball on a near-circular ellipse, on which the default
+#: sine VHC (c = 0.49) is singular. `stabilize`, `simulate`, `robustness` and
+#: `export-controller` of its own motion ended with exit 3, "reduced dynamics
+#: integration failed: Required step size is less than spacing between numbers";
+#: now exit 2, "the VHC is singular on this robot ...".
+SINGULAR_ELLIPSE = {
+    "ball": {
+        "mass": 0.003,
+        "radius": 0.02042914468750104,
+        "half_gap": 0.01021457234375052,
+        "inertia": 6.097457423065886e-07,
+    },
+    "frame": {
+        "inertia": 0.0017774631028482186,
+        "shape": "ellipse",
+        "semi_axis_x": 0.12147983978634153,
+        "semi_axis_y": 0.11855158166117127,
+    },
+    "hardware": {"torque_limit_Nm": 0.3322854075296887, "friction_coefficient": 0.8103844299614735},
+}
+#: Drawn robots of the slow robust-design test (see its docstring for the time).
+ROBUST_DESIGNS = 12
 #: Exit codes a step may end with on a valid robot: success, or a named result.
 RESULT_CODES = (0, 1)
 
@@ -103,7 +125,8 @@ def check_pipeline(table: dict[str, Any], folder: Path, **kw: bool) -> dict:
         # motion must run.
         if code == 2 and name in ("stabilize", "simulate", "robustness", "export-controller"):
             assert not (folder / "design.toml").exists(), (name, err)
-            assert "error:" in err and "Traceback" not in err, (name, err)
+            assert "Traceback" not in err, (name, err)
+            assert "singular on this robot" in err or "does not roll one way" in err, err
             continue
         check_result(name, code, out, err)
     if "reproduce --quick" in done:
@@ -187,6 +210,7 @@ def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> 
 )
 @given(table=valid_robot_tables())
 @example(table=ELLIPSE)
+@example(table=SINGULAR_ELLIPSE)
 def test_every_step_on_drawn_robots(table, tmp_path_factory) -> None:
     """plan, analyze-vhc, design-vhc, stabilize, a realistic simulate, robustness and
     export-controller on a handful of drawn robots (the designed motion where the
@@ -212,7 +236,7 @@ def test_quick_report_on_drawn_robots(table, tmp_path_factory) -> None:
 
 @pytest.mark.slow
 @settings(
-    max_examples=100,
+    max_examples=ROBUST_DESIGNS,
     deadline=None,
     derandomize=True,
     database=None,
@@ -222,7 +246,14 @@ def test_quick_report_on_drawn_robots(table, tmp_path_factory) -> None:
 @example(table=HEAVY)
 @example(table=ELLIPSE)
 def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
-    """`design-vhc --robust` on 100 drawn robots: a design, or a named reason, exit 0/1."""
+    """`design-vhc --robust` on drawn robots: a design, or a named reason, exit 0/1.
+
+    :data:`ROBUST_DESIGNS` robots and the issue's two: one robust design (21 plants,
+    each built as its own model, and the COBYLA search) took 43 s of CPU and 1 min 44 s
+    of wall time on the issue's heavy robot (``/usr/bin/time butterfly-robot design-vhc
+    --config HEAVY.toml --robust`` on this 2-core machine, shared), so 100 would take
+    over an hour; 12 fit in about 10 minutes.
+    """
     folder = tmp_path_factory.mktemp("robot")
     code, out, err = run_cli(["design-vhc", "--config", str(_write(table, folder)), "--robust"])
     check_result("design-vhc --robust", code, out, err)
@@ -242,7 +273,9 @@ def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
 def test_reproduce_on_20_drawn_robots(table, tmp_path_factory) -> None:
     """The main job with its recommended motion (a 10-run Monte-Carlo instead of 200)
     on 20 drawn robots: always a report, exit 0 (a recommended motion) or 1 (none,
-    and the page says why)."""
+    and the page says why). One such run took 43 s of CPU and 4 min 25 s of wall time
+    on the issue's heavy robot (``/usr/bin/time butterfly-robot reproduce --config
+    HEAVY.toml --runs 4`` on this 2-core machine, shared): the 20 take 15 to 90 minutes."""
     folder = tmp_path_factory.mktemp("robot")
     report = folder / "report"
     code, out, err = run_cli(

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from butterfly_robot.errors import ConvergenceError
+from butterfly_robot.errors import ConvergenceError, VHCError
 from butterfly_robot.model._casadi import sx_function
 from butterfly_robot.planning.orbit import _reduced_solution
 from butterfly_robot.planning.reduced import ReducedDynamics
@@ -90,12 +90,23 @@ class TransverseLinearization:
         self.reduced = reduced
         self.varphi0 = float(varphi0)
         self.varphi_dot0 = float(varphi_dot0)
+        # First: a VHC singular on this robot has no integral of motion (VHCError,
+        # named), and its reduced dynamics cannot be integrated through alpha = 0.
+        iom = reduced.integral_of_motion(varphi0, varphi_dot0)
         sol = _reduced_solution(reduced, varphi0, varphi_dot0, 600.0)
-        if not sol.success or len(sol.t_events[0]) == 0:
-            raise ConvergenceError("no rolling orbit through this launch: it does not roll one way")
+        if not sol.success:
+            raise ConvergenceError(f"reduced dynamics integration failed: {sol.message}")
+        if len(sol.t_events[0]) == 0:
+            # A fact of the configured motion on this robot, not a numerical failure.
+            raise VHCError(
+                f"no rolling orbit through the launch varphi_dot0 = {self.varphi_dot0:.6g} "
+                f"rad/s at varphi0 = {self.varphi0:.6g} rad: it does not roll one way on this "
+                "robot; launch faster than the minimal speed `butterfly-robot plan` reports, "
+                "or let `butterfly-robot design-vhc` find a motion"
+            )
         self.period = float(sol.t_events[0][0])
         self._orbit = sol.sol
-        self.iom = reduced.integral_of_motion(varphi0, varphi_dot0)
+        self.iom = iom
         d = reduced.dynamics.sym
         geo = d.geo
         p = reduced.p

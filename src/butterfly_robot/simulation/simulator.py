@@ -30,7 +30,7 @@ from scipy.integrate import solve_ivp
 from butterfly_robot._checks import real, run_switches
 from butterfly_robot._version import __version__
 from butterfly_robot.compiled import fall_back_to_interpreted, use_compiled
-from butterfly_robot.errors import CompilerError, ConvergenceError
+from butterfly_robot.errors import CompilerError, ConvergenceError, VHCError
 from butterfly_robot.model.robot import Robot
 from butterfly_robot.planning.reduced import IntegralOfMotion, ReducedDynamics
 from butterfly_robot.simulation.controllers import Controller, compiled_torque
@@ -509,7 +509,7 @@ def _result(
     if reduced is not None:
         try:
             iom: IntegralOfMotion | None = reduced.integral_of_motion(*launch)
-        except ConvergenceError:  # alpha vanishes: a singular VHC has no integral of motion
+        except (ConvergenceError, VHCError):  # alpha vanishes: no integral of motion
             iom = None
         iom_err = (
             iom(states[:, 1], states[:, 3], xi[:, 1])
