@@ -134,11 +134,14 @@ def check_pipeline(table: dict[str, Any], folder: Path, **kw: bool) -> dict:
     return done
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("table", [HEAVY, ELLIPSE], ids=["heavy_flat", "ellipse"])
 def test_issue_robots_design_robustly_without_a_crash(table, tmp_path) -> None:
     """The two robots of the issue: `design-vhc --robust` ended with "max() arg is an
     empty sequence" (exit 2) when every plant of a candidate was singular. Now a
-    design or a named reason, exit 0 or 1."""
+    design or a named reason, exit 0 or 1 (slow: 80 to 90 s of wall time each on this
+    shared machine; the default set checks the cause in
+    test_a_singular_candidate_names_the_plant_and_the_coefficient)."""
     code, out, err = run_cli(["design-vhc", "--config", str(_write(table, tmp_path)), "--robust"])
     check_result("design-vhc --robust", code, out, err)
     assert "empty sequence" not in err

@@ -629,7 +629,11 @@ def design_vhc(
             z = np.asarray(key, dtype=float)
             vals = _constraint_values(m, cons)
             names = _constraint_names(cons, True)
-            bad = [_violation(nm, m, cons) for nm, v in zip(names, vals, strict=False) if v < -1e-6]
+            bad = [
+                f"{nm} ({_violation(nm, m, cons)})"
+                for nm, v in zip(names, vals, strict=False)
+                if v < -1e-6
+            ]
             why = (
                 f"no motion of the {family} family keeps the margins: "
                 + "; ".join(bad)
