@@ -46,6 +46,30 @@ def test_round_trip(tmp_path):
     assert again.to_dict() == cfg.to_dict()
 
 
+def test_robot_from_config_reads_the_robot_of_the_file(tmp_path):
+    """`Robot.from_config` (model) reads the file without the config room: the same
+    robot as `load_config`, thin-shell inertia included, and the same refusal of a key
+    no table holds; `None` is the thesis robot."""
+    text = '[ball]\nmass = 0.006\n[frame]\nshape = "ellipse"\nsemi_axis_x = 0.1\n'
+    text += "semi_axis_y = 0.08\n[vhc]\nc = 0.3\n"
+    p = write(tmp_path, text)
+    assert Robot.from_config(p).params == load_config(p).params
+    assert Robot.from_config(None).params == Robot().params
+    bad = write(tmp_path, "[ball]\ncolour = 1\n")
+    with pytest.raises(ConfigError, match=r"unknown key `ball\.colour`"):
+        Robot.from_config(bad)
+
+
+def test_the_loop_table_of_the_file_is_the_loop_description():
+    """The `[loop]` keys the file accepts (config_file, below the model) are exactly the
+    ones the loop's description reads (loop, above control): the two floors agree."""
+    from butterfly_robot import loop
+    from butterfly_robot.config_file import TABLES
+
+    assert set(TABLES["loop"]) == set(loop.LOOP_KEYS) | set(loop._MISMATCH_KEYS)
+    assert set(loop.TUNING_KEYS) <= set(loop.LOOP_KEYS)
+
+
 def test_thin_shell_inertia_when_not_given(tmp_path):
     cfg = load_config(write(tmp_path, "[ball]\nmass = 0.006\n"))
     assert cfg.params.ball.inertia == pytest.approx(2 / 3 * 0.006 * 16.55e-3**2)
@@ -56,7 +80,10 @@ def test_thin_shell_inertia_when_not_given(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[ball]\nmass = -1.0\n", r"`ball.mass` must be a finite number > 0 \(kg\), got -1.0"),
+        (
+            "[ball]\nmass = -1.0\n",
+            r"`ball.mass` must be a finite number >= 1e-06 and <= 10 \(kg\), got -1.0",
+        ),
         ("[ball]\nmass = nan\n", r"`ball.mass` must be a finite number"),
         ('[ball]\nmass = "heavy"\n', r"`ball.mass` must be a finite number .* of type str"),
         ("[ball]\nmass = true\n", r"`ball.mass` must be a finite number .* of type bool"),
@@ -68,10 +95,13 @@ def test_thin_shell_inertia_when_not_given(tmp_path):
         ("mass = 1\n", r"`mass` is not in a table: .* write it under \[ball\]"),
         ("ball = 1\n", r"`ball` must be a table \(\[ball\]\), got 1"),
         ("[frame]\nb = 0.2\n", r"`frame.b` = 0.2 must be smaller than `frame.a` = 0.1095"),
-        ("[frame]\nb = false\n", r"`frame.b` must be a finite number >= 0 \(m\), got False"),
+        (
+            "[frame]\nb = false\n",
+            r"`frame.b` must be a finite number >= 0 and <= 10 \(m\), got False",
+        ),
         ('[frame]\nshape = "square"\n', r"`frame.shape` = 'square' is not known"),
         ('[frame]\nshape = "circle"\na = 0.1\n', r"`frame.a` is not a key of shape 'circle'"),
-        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be a finite number > 0"),
+        ("[frame]\ninertia = 0\n", r"`frame.inertia` must be a finite number >= 1e-09"),
         ("[environment]\ngravity = inf\n", r"`environment.gravity` must be a finite number"),
         ('[vhc]\nfamily = "poly"\n', r"`vhc.family` = 'poly' is not known"),
         ("[launch]\nvarphi_dot = true\n", r"`launch.varphi_dot` must be a finite number"),
@@ -122,6 +152,6 @@ def test_numpy_scalars_are_numbers():
 def test_config_error_is_value_error_and_names_no_internal_field():
     assert issubclass(ConfigError, ValueError)
     with pytest.raises(ValueError, match=r"`loop.camera_rate_hz`, --camera-rate"):
-        from butterfly_robot.simulation.closed_loop import loop_options
+        from butterfly_robot.loop import loop_options
 
         loop_options({"camera_rate_hz": -5.0})

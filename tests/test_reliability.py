@@ -443,7 +443,7 @@ def test_animate_draws_the_robot_the_run_was_made_on(tmp_path, capsys):
     ("argv", "message"),
     [
         (["simulate", "--rtol", "1"], r"`rtol` must be a finite number >= 1e-13 and <= 0.001"),
-        (["simulate", "--duration", "1e9"], r"samples is more than 1e\+06"),
+        (["simulate", "--duration", "1e9"], r"stores 1e\+11 samples .* more than 1e\+06"),
         (["simulate", "--mu", "-1"], r"`mu` must be a finite number >= 0"),
         (
             ["simulate", "--controller", "stabilizing", "--realistic", "--mu", "nan"],
@@ -481,8 +481,9 @@ def test_the_realistic_loop_honours_no_contact_check():
     """--no-contact-check reaches the sampled loop: a run that loses contact goes on."""
     from butterfly_robot.config import load_config
     from butterfly_robot.control import stabilizer_from_config
+    from butterfly_robot.loop import LoopOptions
     from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import LoopOptions, simulate_closed_loop
+    from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 
     stab = stabilizer_from_config(load_config(None))
     x0 = on_constraint(stab.reduced, 0.0, 4.3)

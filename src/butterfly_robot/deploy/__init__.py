@@ -52,7 +52,7 @@ def export_settings(config: RobotConfig, **overrides: Any) -> ExportSettings:
     """:class:`ExportSettings` for ``config``: its ``[loop]`` control rate (1 kHz by
     default) and its ``[hardware]`` torque limit, then ``overrides`` (``None`` values
     are ignored)."""
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
 
     kw: dict[str, Any] = {
         "control_rate": loop_options(config.loop, realistic=True).control_rate,
@@ -76,8 +76,8 @@ def sources_from_config(
     ``[hardware] torque_limit_Nm``. ``stabilizer``: the design for ``config`` at
     ``settings.control_rate`` if already built (it is not checked)."""
     from butterfly_robot.control import stabilizer_from_config
-    from butterfly_robot.simulation import on_constraint
-    from butterfly_robot.simulation.closed_loop import loop_options
+    from butterfly_robot.loop import loop_options
+    from butterfly_robot.planning.reduced import on_constraint
 
     opts = loop_options(config.loop, realistic=True)
     if settings is None:
@@ -89,7 +89,9 @@ def sources_from_config(
         )
     stab = stabilizer or stabilizer_from_config(config, control_rate=settings.control_rate)
     x0 = on_constraint(stab.reduced, config.launch.varphi, config.launch.varphi_dot)
-    return controller_sources(stab, opts.observer_settings(), settings, x0, config_text)
+    return controller_sources(
+        stab, opts.observer_settings(), settings, x0, config_text, config.to_dict()
+    )
 
 
 def export_controller(
