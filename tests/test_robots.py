@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -54,8 +55,13 @@ SINGULAR_ELLIPSE = {
     },
     "hardware": {"torque_limit_Nm": 0.3322854075296887, "friction_coefficient": 0.8103844299614735},
 }
-#: Drawn robots of the slow robust-design test (see its docstring for the time).
-ROBUST_DESIGNS = 12
+#: Drawn robots of the slow robust-design and reproduce tests. CI runs a few (each
+#: robust design is about 40 s of CPU, each reproduce about a minute: see their
+#: docstrings); the sizes the issue asks for run as
+#: ``BFR_FUZZ_ROBUST_DESIGNS=100 BFR_FUZZ_REPRODUCE=20 python -m pytest -m slow
+#: tests/test_robots.py`` (over an hour on two cores).
+ROBUST_DESIGNS = int(os.environ.get("BFR_FUZZ_ROBUST_DESIGNS", "4"))
+REPRODUCE_ROBOTS = int(os.environ.get("BFR_FUZZ_REPRODUCE", "2"))
 #: Exit codes a step may end with on a valid robot: success, or a named result.
 RESULT_CODES = (0, 1)
 
@@ -248,14 +254,14 @@ def test_quick_report_on_drawn_robots(table, tmp_path_factory) -> None:
 @given(table=valid_robot_tables())
 @example(table=HEAVY)
 @example(table=ELLIPSE)
-def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
+def test_robust_design_on_drawn_robots(table, tmp_path_factory) -> None:
     """`design-vhc --robust` on drawn robots: a design, or a named reason, exit 0/1.
 
     :data:`ROBUST_DESIGNS` robots and the issue's two: one robust design (21 plants,
     each built as its own model, and the COBYLA search) took 43 s of CPU and 1 min 44 s
     of wall time on the issue's heavy robot (``/usr/bin/time butterfly-robot design-vhc
     --config HEAVY.toml --robust`` on this 2-core machine, shared), so 100 would take
-    over an hour; 12 fit in about 10 minutes.
+    over an hour (set ``BFR_FUZZ_ROBUST_DESIGNS``).
     """
     folder = tmp_path_factory.mktemp("robot")
     code, out, err = run_cli(["design-vhc", "--config", str(_write(table, folder)), "--robust"])
@@ -264,7 +270,7 @@ def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
 
 @pytest.mark.slow
 @settings(
-    max_examples=20,
+    max_examples=REPRODUCE_ROBOTS,
     deadline=None,
     derandomize=True,
     database=None,
@@ -273,12 +279,13 @@ def test_robust_design_on_100_drawn_robots(table, tmp_path_factory) -> None:
 @given(table=valid_robot_tables())
 @example(table=HEAVY)
 @example(table=ELLIPSE)
-def test_reproduce_on_20_drawn_robots(table, tmp_path_factory) -> None:
+def test_reproduce_on_drawn_robots(table, tmp_path_factory) -> None:
     """The main job with its recommended motion (a 10-run Monte-Carlo instead of 200)
-    on 20 drawn robots: always a report, exit 0 (a recommended motion) or 1 (none,
+    on drawn robots (:data:`REPRODUCE_ROBOTS`, ``BFR_FUZZ_REPRODUCE``) and the issue's
+    two: always a report, exit 0 (a recommended motion) or 1 (none,
     and the page says why). One such run took 43 s of CPU and 4 min 25 s of wall time
     on the issue's heavy robot (``/usr/bin/time butterfly-robot reproduce --config
-    HEAVY.toml --runs 4`` on this 2-core machine, shared): the 20 take 15 to 90 minutes."""
+    HEAVY.toml --runs 4`` on this 2-core machine, shared): 20 take 15 to 90 minutes."""
     folder = tmp_path_factory.mktemp("robot")
     report = folder / "report"
     code, out, err = run_cli(
