@@ -49,6 +49,19 @@ def motion():
     return cfg, stab, x0
 
 
+def _keep_filters(monkeypatch) -> list:
+    """The Python loop's observers, kept as they are built (to read their estimate)."""
+    filters: list = []
+
+    class Kept(observer.LatencyEKF):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            filters.append(self)
+
+    monkeypatch.setattr(_python_loop, "LatencyEKF", Kept)
+    return filters
+
+
 def test_minimax_shift_closed_form_and_equioscillation():
     # max |a - k| over a = (1, 3) is least at the midpoint, 2.
     assert minimax_shift(np.array([1.0, 3.0]), np.array([1.0, 1.0])) == pytest.approx(2.0, abs=1e-9)
@@ -119,14 +132,7 @@ def test_the_radius_is_estimated(motion, monkeypatch):
     """A ball 4 % large: the observer finds it to a few parts in 1000 within 2 s, from
     a prior of 0 +- 5 %."""
     cfg, stab, x0 = motion
-    filters = []
-
-    class Kept(observer.LatencyEKF):
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            filters.append(self)
-
-    monkeypatch.setattr(_python_loop, "LatencyEKF", Kept)
+    filters = _keep_filters(monkeypatch)
     opts = loop_options(
         cfg.loop, realistic=True, duration=2.0, mu=0.6, mismatch=Mismatch(0.0, 0.0, 0.04)
     )
@@ -239,14 +245,7 @@ def test_a_ball_five_percent_large_rolling_radius_within_one_percent_and_I_held(
     planned one, not the planned speed profile itself (docs/stabilization.md)."""
     cfg, stab, x0 = motion
     ball = cfg.params.ball
-    filters = []
-
-    class Kept(observer.LatencyEKF):
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            filters.append(self)
-
-    monkeypatch.setattr(_python_loop, "LatencyEKF", Kept)
+    filters = _keep_filters(monkeypatch)
     opts = loop_options(
         cfg.loop, realistic=True, duration=5.0, mu=0.6, mismatch=Mismatch(0.0, 0.0, 0.05)
     )
