@@ -96,7 +96,7 @@ def test_design_cli_exports_a_config_that_plan_uses(tmp_path, capsys):
     )
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["success"] and data["converged"]
-    # The README's least-torque design: c = 0.3398, launch 6.646 rad/s, 6.6 mN m.
+    # The README's least-torque design: c = 0.3398, launch 6.647 rad/s, 6.64 mN m.
     assert data["vhc"]["c"] == pytest.approx(0.3398, abs=2e-3)
     assert data["launch_speed_rad_s"] == pytest.approx(6.646, abs=2e-2)
     assert data["metrics"]["torque"] == pytest.approx(6.64e-3, rel=1e-2)
