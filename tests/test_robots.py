@@ -211,7 +211,7 @@ def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> 
 
 
 @settings(
-    max_examples=2,
+    max_examples=1,
     deadline=None,
     derandomize=True,
     database=None,
@@ -222,7 +222,8 @@ def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> 
 @example(table=SINGULAR_ELLIPSE)
 def test_every_step_on_drawn_robots(table, tmp_path_factory) -> None:
     """plan, analyze-vhc, design-vhc, stabilize, a realistic simulate, robustness and
-    export-controller on a handful of drawn robots (the designed motion where the
+    export-controller on three robots (one drawn, the two regression ellipses; the slow
+    tests draw more) (the designed motion where the
     design found one): exit 0 or 1 with the reason, never a traceback."""
     check_pipeline(table, tmp_path_factory.mktemp("robot"), robust=False, quick_report=False)
 
