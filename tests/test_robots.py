@@ -222,9 +222,9 @@ def test_a_frame_the_ball_cannot_follow_is_refused_with_its_reason(tmp_path) -> 
 @example(table=SINGULAR_ELLIPSE)
 def test_every_step_on_drawn_robots(table, tmp_path_factory) -> None:
     """plan, analyze-vhc, design-vhc, stabilize, a realistic simulate, robustness and
-    export-controller on three robots (one drawn, the two regression ellipses; the slow
-    tests draw more) (the designed motion where the
-    design found one): exit 0 or 1 with the reason, never a traceback."""
+    export-controller (on the designed motion where the design found one) on three
+    robots, one drawn and the two regression ellipses (the slow tests draw more): exit 0
+    or 1 with the reason, never a traceback."""
     check_pipeline(table, tmp_path_factory.mktemp("robot"), robust=False, quick_report=False)
 
 
