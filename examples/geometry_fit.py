@@ -70,33 +70,12 @@ def synthetic(cfg: RobotConfig, *, rocking: bool, duration: float, seed: int = 1
 
 
 def show(title: str, res: GeometryResult) -> None:
-    rms = res.residual_rms
-    print(
-        f"{title} ({res.frames} frames, {res.outliers} outliers; residual rms "
-        f"{rms['before'] * 1e3:.3f} mm with the config, {rms['after'] * 1e3:.3f} mm fitted)"
-    )
+    print(title)
     if {"rolling_radius", "scale"} <= set(res.free):
         i, j = res.free.index("rolling_radius"), res.free.index("scale")
         print(f"  correlation of rolling radius and scale: {res.correlation[i, j]:.3f}")
-    for name, e in res.estimates.items():
-        state = "identified" if e.identified else f"not identified: {e.reason}"
-        print(
-            f"  {name:<15} {e.value:.6g} +- {e.stderr:.2g} {e.unit} "
-            f"(config {e.config_value:.6g}; {state})"
-        )
-    for c in res.confounded:
-        print(f"  confounded: {c['note']}")
-    d = res.seen_distance
-    print(
-        f"  distance from the axle at phi = {d['phi_rad']:.3f} rad: model {d['model'] * 1e3:.3f} "
-        f"mm, camera {d['fitted'] * 1e3:.3f} +- {d['stderr'] * 1e3:.3f} mm "
-        f"({d['difference'] * 1e3:+.3f} mm)"
-    )
-    for name, e in res.alternatives.items():
-        rel = e.value / e.config_value - 1
-        print(
-            f"  {name}: {e.value:.6g} +- {e.stderr:.2g} {e.unit} ({rel * 100:+.2f} % of the config)"
-        )
+    for line in res.describe():
+        print(line)
 
 
 def main(

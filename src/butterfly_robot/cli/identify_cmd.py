@@ -169,33 +169,8 @@ def _exported(config: Any, geo: Any) -> Any:
 
 
 def _print_geometry(geo: Any) -> None:
-    rms = geo.residual_rms
-    print(
-        f"geometry ({geo.frames} camera frames, {geo.outliers} outliers; residual rms "
-        f"{rms['before'] * 1e3:.3f} -> {rms['after'] * 1e3:.3f} mm; "
-        "camera = scale Rot(rotation) world + offset):"
-    )
-    for name, e in geo.estimates.items():
-        state = "identified" if e.identified else f"not identified: {e.reason}"
-        print(
-            f"  {name:<16} {e.config_value:>12.6g} {e.value:>12.6g} {e.stderr:>11.2g}  "
-            f"{e.unit}  ({state})"
-        )
-    for c in geo.confounded:
-        print(f"  confounded: {c['note']}")
-    d = geo.seen_distance
-    print(
-        f"  ball centre from the axle at phi = {d['phi_rad']:.3f} rad: model "
-        f"{d['model'] * 1e3:.3f} mm, camera {d['fitted'] * 1e3:.3f} +- "
-        f"{d['stderr'] * 1e3:.3f} mm ({d['difference'] * 1e3:+.3f} mm)"
-    )
-    for name, e in geo.alternatives.items():
-        print(
-            f"  {name}: {e.value:.6g} +- {e.stderr:.2g} {e.unit} (config {e.config_value:.6g}; "
-            "everything else exact)"
-        )
-    for note in geo.notes:
-        print(f"  note: {note}")
+    for line in geo.describe():
+        print(line)
     if not geo.identified:
         print("  --export keeps the config's ball radius and half gap (not identified)")
 

@@ -299,6 +299,38 @@ class GeometryResult:
         e = self.estimates.get("rolling_radius")
         return bool(e is not None and e.identified)
 
+    def describe(self) -> list[str]:
+        """Plain lines for a human: a header, one line per estimate (config, fitted,
+        standard error, whether identified), the confounded combinations, the distance
+        the camera sees, the one-at-a-time alternatives and the notes."""
+        rms = self.residual_rms
+        lines = [
+            f"geometry ({self.frames} camera frames, {self.outliers} outliers; residual rms "
+            f"{rms['before'] * 1e3:.3f} -> {rms['after'] * 1e3:.3f} mm; "
+            "camera = scale Rot(rotation) world + offset):"
+        ]
+        for name, e in self.estimates.items():
+            state = "identified" if e.identified else f"not identified: {e.reason}"
+            lines.append(
+                f"  {name:<16} {e.config_value:>12.6g} {e.value:>12.6g} {e.stderr:>11.2g}  "
+                f"{e.unit}  ({state})"
+            )
+        lines += [f"  confounded: {c['note']}" for c in self.confounded]
+        d = self.seen_distance
+        lines.append(
+            f"  ball centre from the axle at phi = {d['phi_rad']:.3f} rad: model "
+            f"{d['model'] * 1e3:.3f} mm, camera {d['fitted'] * 1e3:.3f} +- "
+            f"{d['stderr'] * 1e3:.3f} mm ({d['difference'] * 1e3:+.3f} mm)"
+        )
+        for name, e in self.alternatives.items():
+            lines.append(
+                f"  {name}: {e.value:.6g} +- {e.stderr:.2g} {e.unit} (config "
+                f"{e.config_value:.6g}, {(e.value / e.config_value - 1) * 100:+.2f} %; "
+                "everything else exact)"
+            )
+        lines += [f"  note: {note}" for note in self.notes]
+        return lines
+
     def summary(self) -> dict[str, Any]:
         return {
             "target": self.target,
