@@ -693,9 +693,7 @@ def design_vhc(
     best: tuple[float, FloatArray, str, bool] | None = None
     z = scan[0][2]
     for zs, status, message in ends:
-        ms = metrics_at(zs)
-        ok = all(v >= -1e-6 for v in _constraint_values(ms, cons)) and "friction" in ms
-        if ok and (best is None or fun(zs) < best[0]):
+        if prob.feasible(zs) and (best is None or fun(zs) < best[0]):
             # COBYLA's status 2: it used its whole budget before reaching its tolerance.
             best = (fun(zs), zs, message, status != 2)
         z = zs if best is None else best[1]
