@@ -239,10 +239,12 @@ def test_a_ball_five_percent_large_rolling_radius_within_one_percent_and_I_held(
     """A ball 5 % large (its rolling radius sqrt(R_b^2 - r_f^2) then 11.7 % large),
     camera noise on. Within 5 s the estimated rolling radius is within 1 % of the
     plant's. Over 10 s (same seed, same launch) the estimate makes the last period's
-    |y| several times smaller and brings |I| within its tolerance; |I| against the
-    planned orbit shrinks only a little (measured 1.36 without, 1.23 with, tolerance
-    1.30), because the controller holds the orbit of the estimated ball nearest the
-    planned one, not the planned speed profile itself (docs/stabilization.md)."""
+    |y| several times smaller and brings |I| within its tolerance. |I| against the
+    planned orbit does not shrink 3 times. The camera noise alone leaves a ball exactly
+    as modelled two thirds of the |I| that the radius error leaves, and that ball's
+    orbit under the planned VHC is not the planned one
+    (``python examples/radius_floor.py``; docs/stabilization.md, "What knowing the
+    geometry cannot take off |I|")."""
     cfg, stab, x0 = motion
     ball = cfg.params.ball
     filters = _keep_filters(monkeypatch)
