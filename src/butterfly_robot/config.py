@@ -207,14 +207,14 @@ class HardwareLimits:
     Parameters
     ----------
     torque_limit : float
-        Largest motor torque |u| (N m); ``torque_limit_Nm``, default 0.1.
+        Largest motor torque ``|u|`` (N m); ``torque_limit_Nm``, default 0.1.
     friction_coefficient : float
         Friction coefficient between ball and plates (-); default 0.6.
     friction_margin : float
         Required margin: an orbit may need at most ``friction_coefficient -
         friction_margin`` (-); default 0.1.
     speed_limit : float or None
-        Largest frame speed |theta_dot| of the motor (rad/s); ``speed_limit_rad_s``,
+        Largest frame speed ``|theta_dot|`` of the motor (rad/s); ``speed_limit_rad_s``,
         default none.
     """
 

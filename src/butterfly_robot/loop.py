@@ -97,7 +97,7 @@ CAMERA_NOISE_MIN = 1e-6
 RADIUS_STD = 0.05
 #: Largest ``radius_std``: the model's ball geometry at -50 % is another ball.
 RADIUS_STD_MAX = 0.5
-#: Largest |mismatch| of one plant parameter (a fraction).
+#: Largest ``|mismatch|`` of one plant parameter (a fraction).
 MISMATCH_MAX = 0.5
 
 
