@@ -14,7 +14,6 @@ site", says why each tool.
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -23,8 +22,8 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE / "_ext"))
 if (ROOT / "src").is_dir():
     sys.path.insert(0, str(ROOT / "src"))
-# The gallery and the notebook draw without a display.
-os.environ.setdefault("MPLBACKEND", "Agg")
+# The gallery and the plot directive draw without a display (they choose Agg); the
+# notebook's kernel keeps its inline backend.
 
 from gallery_settings import GALLERY_PATTERN, IGNORE_PATTERN  # noqa: E402
 
