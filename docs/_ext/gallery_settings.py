@@ -21,10 +21,10 @@ TMP = "TMP"
 #: ``sys.argv[1:]`` per script: small runs (the full-size command is in each page's
 #: docstring, which the page shows first).
 GALLERY_ARGV: dict[str, list[str]] = {
-    "thesis_study.py": ["--fast"],
+    "thesis_study.py": ["--plot", f"{TMP}/open_loop_error.png"],
     "custom_shape.py": ["--fast"],
     "radius_gap_scan.py": ["--c", "0.3", "--above", "1.0"],
-    "loop_sensitivity.py": [],
+    "loop_sensitivity.py": ["--plot", f"{TMP}/loop_sensitivity.png"],
     "geometry_fit.py": ["--bootstrap", "10"],
     "identify_synthetic.py": [f"{TMP}/identify_logs"],
     "sigma_sweep.py": ["--runs", "4", "--sigma", "0.01", "--config", "@recommended_defaults.toml"],
