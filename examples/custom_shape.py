@@ -4,7 +4,7 @@ Here an egg-like contour, a butterfly with an extra harmonic. The package derive
 every derivative itself (tangent, curvature, g(phi), the dynamics) by automatic
 differentiation, checks that the ball can roll on it, and plans a VHC.
 
-    python examples/custom_shape.py [--fast]
+    python examples/custom_shape.py [--fast] [--plot FILE]   # FILE: the contour and the ball's path
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def delta(phi: ca.SX) -> ca.SX:
     return 0.11 - 0.035 * ca.cos(2 * phi) + 0.006 * ca.cos(4 * phi)
 
 
-def main(fast: bool = False) -> dict[str, object]:
+def main(fast: bool = False, plot: str | None = None) -> dict[str, object]:
     robot = Robot(RobotParameters(shape=CustomShape(delta, name="egg")))  # validates the frame
     summary = robot.geometry.summary()
     print(
@@ -46,8 +46,26 @@ def main(fast: bool = False) -> dict[str, object]:
         f"c = {c:.3f}: launch {launch:.3f} rad/s, period {orbit.period:.3f} s, "
         f"mu >= {orbit.friction_coefficient_required:.3f}, stays on frame: {orbit.stays_on_frame}"
     )
+    if plot:
+        import matplotlib.pyplot as plt
+        import numpy as np
+
+        phi = np.linspace(0.0, 2 * np.pi, 721)
+        frame = robot.geometry.contour(phi)
+        centre = robot.geometry.ball_centre(phi)
+        fig, ax = plt.subplots(figsize=(5.0, 4.0))
+        ax.plot(frame[:, 0], frame[:, 1], label="frame contour delta(phi)")
+        ax.plot(centre[:, 0], centre[:, 1], "--", label="ball centre rho(phi)")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x' (m)")
+        ax.set_ylabel("y' (m)")
+        ax.legend(fontsize=8, loc="center")
+        fig.tight_layout()
+        fig.savefig(plot, dpi=110)
+        print(f"wrote {plot}")
     return {"c": c, "launch": launch, "orbit": orbit.summary()}
 
 
 if __name__ == "__main__":
-    main(fast="--fast" in sys.argv)
+    args = sys.argv[1:]
+    main(fast="--fast" in args, plot=args[args.index("--plot") + 1] if "--plot" in args else None)

@@ -22,7 +22,7 @@ TMP = "TMP"
 #: docstring, which the page shows first).
 GALLERY_ARGV: dict[str, list[str]] = {
     "thesis_study.py": ["--plot", f"{TMP}/open_loop_error.png"],
-    "custom_shape.py": ["--fast"],
+    "custom_shape.py": ["--fast", "--plot", f"{TMP}/custom_shape.png"],
     "radius_gap_scan.py": ["--c", "0.3", "--above", "1.0"],
     "loop_sensitivity.py": ["--plot", f"{TMP}/loop_sensitivity.png"],
     "geometry_fit.py": ["--bootstrap", "10"],
