@@ -2,6 +2,7 @@
 
     python examples/radius_estimation.py [--runs 200] [--seeds 0 1 2] [--q-i 1]
         [--sigma-acc 0.01] [--i-saturation F] [--mismatch 0.05] [--motions F ...]
+        [--cases both|with|without]
 
 For each motion (the robust designs for the default and the second robot, and
 examples/fast_sine.toml) the study of the README (|y0| <= 0.05 rad, +-10 % launch
@@ -17,7 +18,8 @@ Riccati weight of I (``[control] q = [10, 1, q_I]``), ``--sigma-acc`` the observ
 acceleration uncertainty and ``--i-saturation`` the bound of the feedback on a ball too
 fast (``[control] i_saturation``), ``--mismatch`` the +-5 %; ``reproduce`` runs its
 motion with ``--q-i 5 --sigma-acc 0.005 --i-saturation 0.08``. ``--motions`` takes files
-of examples/ or paths (a design that ``design-vhc --export`` wrote, say).
+of examples/ or paths (a design that ``design-vhc --export`` wrote, say); ``--cases with``
+(or ``without``) runs only the study with (without) the radius state, the same runs.
 """
 
 from __future__ import annotations
@@ -77,6 +79,9 @@ def main() -> None:
     )
     ap.add_argument("--mismatch", type=float, default=0.05, help="relative mismatch")
     ap.add_argument("--motions", nargs="+", default=list(MOTIONS), help="examples/ files or paths")
+    ap.add_argument(
+        "--cases", choices=("both", "with", "without"), default="both", help="radius state"
+    )
     args = ap.parse_args()
     total = args.runs * len(args.seeds)
     print(
@@ -86,7 +91,8 @@ def main() -> None:
     )
     for name in args.motions:
         path = HERE / name if (HERE / name).exists() else Path(name)
-        for radius in (False, True):
+        cases = {"both": (False, True), "with": (True,), "without": (False,)}[args.cases]
+        for radius in cases:
             cfg = as_reproduce_runs_it(path, radius, args.q_i, args.sigma_acc, args.i_saturation)
             v = study(cfg, args.runs, args.seeds, args.mismatch)
             held = v.get("held", 0)
