@@ -8,9 +8,16 @@ ball radius, mu from ``[hardware]``. Prints one line per robot: the design, the 
 count, k99, k50 and the parts of k99.
 
     python examples/hold_factors.py [CONFIG ...] [--runs N] [--seed S] [--json]
+        [--long-run]
 
 Without configs: the defaults, examples/second_robot.toml and examples/flat_frame.toml
-(about 30 s each on two cores).
+(about 30 s each on two cores). ``--long-run`` adds each motion's 600 s realistic run
+(``reproduce``'s "recommended" run: noise seed 0, the loop's default mismatch) and
+its last-period maxima.
+
+:func:`numbers` is what docs/numbers.toml recomputes for the README's first section:
+the three rows at seed 0, the defaults' nominal friction and torque need, and the
+defaults' 600 s run.
 """
 
 from __future__ import annotations
@@ -18,19 +25,95 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
-from butterfly_robot.config import load_config
+from butterfly_robot.config import RobotConfig, load_config
+from butterfly_robot.control import stabilizer_from_config
+from butterfly_robot.loop import loop_options
+from butterfly_robot.planning import plan
+from butterfly_robot.planning.reduced import on_constraint
 from butterfly_robot.report.study import (
     RECOMMENDED_RUN_DURATION_S,
+    RECOMMENDED_RUN_S,
     RECOMMENDED_RUNS,
     RECOMMENDED_SPEED_ERROR,
     RECOMMENDED_THETA_ERROR,
 )
+from butterfly_robot.simulation.closed_loop import simulate_closed_loop
+from butterfly_robot.simulation.verdict import judge
 from butterfly_robot.studies.recommend import recommend_motion
 from butterfly_robot.studies.robustness import RobustnessSpec, run_robustness
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CONFIGS = ("defaults", str(HERE / "second_robot.toml"), str(HERE / "flat_frame.toml"))
+#: Names of the three robots in :func:`numbers`.
+NAMES = dict(zip(DEFAULT_CONFIGS, ("defaults", "second_robot", "flat_frame"), strict=True))
+
+
+def long_run(rc: RobotConfig, seed: int = 0) -> dict[str, Any]:
+    """The recommended motion's 600 s realistic run as ``reproduce`` runs it
+    (``report.study``: the config's ``[loop]``, realistic, mu from ``[hardware]``,
+    20 ms samples), from noise seed ``seed``; its verdict and last-period maxima
+    (rad, rad/s, rad^2/s^2)."""
+    opts = loop_options(
+        rc.loop,
+        realistic=True,
+        duration=RECOMMENDED_RUN_S[0],
+        mu=rc.hardware.friction_coefficient,
+        sample_dt=0.02,
+        seed=seed,
+    )
+    stab = stabilizer_from_config(rc, control_rate=opts.control_rate)
+    launch = (rc.launch.varphi, rc.launch.varphi_dot)
+    run = simulate_closed_loop(
+        stab.robot, stab.controller, on_constraint(stab.reduced, *launch), opts
+    )
+    v = judge(run, stab.reduced, launch, rc.hold, torque_limit=opts.torque_limit)
+    return {"verdict": v.verdict, **v.to_dict()["last_period_max_abs"]}
+
+
+def row(name: str, runs: int = RECOMMENDED_RUNS[0], seed: int = 0) -> dict[str, Any]:
+    """One robot: its recommended motion, that motion's nominal friction and torque
+    need (``plan``), and its standard study from ``seed`` with the hold factor."""
+    cfg = load_config(None if name == "defaults" else name)
+    rec = recommend_motion(cfg)
+    if rec.config is None:
+        return {"config": name, "found": False, "reason": rec.design.message}
+    rc = rec.config
+    spec = RobustnessSpec(
+        runs=runs,
+        seed=seed,
+        duration=RECOMMENDED_RUN_DURATION_S[0],
+        theta_error=RECOMMENDED_THETA_ERROR,
+        speed_error=RECOMMENDED_SPEED_ERROR,
+        mu=rc.hardware.friction_coefficient,
+    )
+    res = run_robustness(rc, spec)
+    hf = res.hold_factor()
+    orbit = plan(rc).orbit
+    nominal = orbit.summary() if orbit is not None else {}
+    return {
+        "config": name,
+        "found": True,
+        "config_object": rc,
+        "vhc": rc.vhc.to_config(),
+        "c": rc.vhc.to_config().get("c"),
+        "launch_speed_rad_s": rc.launch.varphi_dot,
+        "friction_coefficient_required": nominal.get("friction_coefficient_required"),
+        "torque_peak_Nm": nominal.get("torque_peak_Nm"),
+        "held": hf.within,
+        "runs": hf.runs,
+        "verdicts": res.verdicts(),
+        **hf.to_dict(),
+    }
+
+
+def numbers() -> dict[str, Any]:
+    """What docs/numbers.toml recomputes: ``{robot: row}`` for the three robots at
+    seed 0, and ``"long_run"``, the defaults' 600 s run (a few minutes in all)."""
+    out: dict[str, Any] = {NAMES[name]: row(name) for name in DEFAULT_CONFIGS}
+    out["long_run"] = long_run(out["defaults"]["config_object"])
+    return out
 
 
 def main() -> None:
@@ -38,45 +121,29 @@ def main() -> None:
     ap.add_argument("configs", nargs="*", default=list(DEFAULT_CONFIGS))
     ap.add_argument("--runs", type=int, default=RECOMMENDED_RUNS[0])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--long-run", action="store_true", help="add the 600 s run")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
     for name in args.configs:
-        cfg = load_config(None if name == "defaults" else name)
-        rec = recommend_motion(cfg)
-        if rec.config is None:
-            rows.append({"config": name, "found": False, "reason": rec.design.message})
-            print(f"{name}: no recommended motion: {rec.design.message}")
+        r = row(name, args.runs, args.seed)
+        if not r["found"]:
+            print(f"{name}: no recommended motion: {r['reason']}")
+            rows.append(r)
             continue
-        rc = rec.config
-        spec = RobustnessSpec(
-            runs=args.runs,
-            seed=args.seed,
-            duration=RECOMMENDED_RUN_DURATION_S[0],
-            theta_error=RECOMMENDED_THETA_ERROR,
-            speed_error=RECOMMENDED_SPEED_ERROR,
-            mu=rc.hardware.friction_coefficient,
-        )
-        res = run_robustness(rc, spec)
-        hf = res.hold_factor()
-        row = {
-            "config": name,
-            "found": True,
-            "vhc": rc.vhc.to_config(),
-            "launch_speed_rad_s": rc.launch.varphi_dot,
-            "held": hf.within,
-            "runs": hf.runs,
-            "verdicts": res.verdicts(),
-            **hf.to_dict(),
-        }
-        rows.append(row)
-        parts = ", ".join(f"{k} {v:.3g}" for k, v in hf.p99.items())
+        rc = r.pop("config_object")
+        parts = ", ".join(f"{k} {v:.3g}" for k, v in r["p99_over_tolerance"].items())
         print(
-            f"{name}: {rc.vhc.to_config()} at {rc.launch.varphi_dot:.3f} rad/s: "
-            f"{hf.within} of {hf.runs} held, k99 = {hf.k99:.3g}, k50 = {hf.k50:.3g} "
-            f"(p99 over tolerance: {parts}); {res.verdicts()}",
+            f"{name}: {r['vhc']} at {r['launch_speed_rad_s']:.3f} rad/s (nominal mu "
+            f"{r['friction_coefficient_required']:.3g}, |u| {r['torque_peak_Nm']:.3g} N m): "
+            f"{r['held']} of {r['runs']} held, k99 = {r['k99']:.3g}, k50 = {r['k50']:.3g} "
+            f"(p99 over tolerance: {parts}); {r['verdicts']}",
             flush=True,
         )
+        if args.long_run:
+            r["long_run"] = long_run(rc, args.seed)
+            print(f"  600 s run, seed {args.seed}: {r['long_run']}", flush=True)
+        rows.append(r)
     if args.json:
         print(json.dumps(rows, indent=2))
 
