@@ -162,6 +162,37 @@ def test_integral_of_motion_with_asymmetric_vhc(robot):
     assert np.max(np.abs(err)) <= 1e-8 * vd0**2
 
 
+def test_integral_of_motion_over_periods_when_psi_does_not_close(robot):
+    """A VHC with an even part, ``Theta = varphi + 0.05 cos(2 varphi)``, is still one-
+    directional, but ``psi`` gains ``psi_P != 0`` per period (sine-only VHCs on the
+    symmetric frame give 0 by symmetry): the ball loses speed every turn forwards and
+    gains it backwards. ``I0`` must stay zero along solutions of the reduced dynamics
+    (integrated here from alpha, beta, gamma, not from the quadrature) two periods
+    forwards and three backwards, which only the extension ``psi(v + kP) = k psi_P +
+    psi(v)``, ``F(v + kP) = F_P sum_{j<k} e^{j psi_P} + e^{k psi_P} F(v)`` gives."""
+    import casadi as ca
+
+    rd = ReducedDynamics(robot.dynamics, CustomVHC(lambda v: v + 0.05 * ca.cos(2 * v)))
+    vd0 = 20.0
+    iom = rd.integral_of_motion(0.0, vd0)
+    assert abs(iom.psi_period) > 0.05
+    geo = robot.geometry
+    p = rd.parameter_values
+    for t_end in (1.0, -1.0):
+        sol = solve_ivp(
+            lambda t, y: np.asarray(rd.f_reduced_rhs(y[0], y[1], p)).ravel(),
+            (0, t_end),
+            [0.0, vd0],
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        varphi = geo.g(sol.y[0])
+        assert abs(varphi[-1]) > 2 * math.pi
+        err = iom(varphi, sol.y[1])
+        assert np.max(np.abs(err)) <= 1e-8 * vd0**2
+
+
 def test_nominal_orbit_is_periodic(reduced):
     orbit = nominal_orbit(reduced, 0.0, 4.3)
     assert orbit.end_state[0] == pytest.approx(math.pi, abs=1e-9)
