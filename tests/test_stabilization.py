@@ -86,6 +86,23 @@ def test_open_loop_transverse_multipliers_are_one(design):
     np.testing.assert_allclose(mono[:2, :2], [[1, design.period], [0, 1]], atol=1e-8)
 
 
+def test_the_i_row_of_a_is_the_reduced_dynamics_closed_form(reduced, design):
+    """With ``y = y_dot = v = 0`` the ball obeys the reduced dynamics at every speed, so
+    ``I_dot = J = -2 varphi_dot beta I / alpha`` exactly: ``A_33 = -2 varphi_dot* beta /
+    alpha`` along the orbit (alpha and beta of the reduced dynamics, not of the CasADi
+    derivative of the full model that ``A`` comes from), and no ``varphi_dot``-derivative
+    term is left over (docs/testing.md, the dead paths)."""
+    lin = design.linearization
+    t = np.linspace(0.0, lin.period, 97)
+    phi, vd = lin.orbit_state(t)
+    c = reduced.coefficients_phi(phi)
+    a, _ = lin.matrices(t)
+    expected = -2 * vd * c["beta"] / c["alpha"]
+    scale = np.max(np.abs(expected))
+    assert scale > 1.0  # the closed form is not trivially zero on this orbit
+    np.testing.assert_allclose(a[:, 2, 2], expected, rtol=0, atol=1e-9 * scale)
+
+
 def test_closed_loop_multipliers_inside_unit_circle(design):
     assert design.stable
     assert np.max(np.abs(design.floquet)) < 0.01

@@ -27,12 +27,16 @@ with ``varphi_dd`` of the full model under that torque. The linearization at
 .. math::
 
     \frac{d}{dt} x_\perp = A(t) x_\perp + B(t) v,\quad
-    A = \begin{pmatrix} 0 & 1 & 0 \\ 0 & 0 & 0 \\ J_y & J_{\dot y} &
-        J_I + J_{\dot\varphi}/(2\dot\varphi^*) \end{pmatrix},\quad
+    A = \begin{pmatrix} 0 & 1 & 0 \\ 0 & 0 & 0 \\ J_y & J_{\dot y} & J_I
+        \end{pmatrix},\quad
     B = \begin{pmatrix} 0 \\ 1 \\ J_v \end{pmatrix},
 
-all partial derivatives by CasADi's automatic differentiation (the last term of
-``A_33`` is the change of ``varphi_dot`` with ``I`` at fixed ``varphi``).
+all partial derivatives by CasADi's automatic differentiation. ``A_33`` is the total
+change of ``J`` with ``I`` at fixed ``varphi``, ``J_I + J_{varphi_dot}/(2 varphi_dot)``,
+but its second term vanishes: with ``y = y_dot = v = 0`` the ball obeys the reduced
+dynamics ``alpha varphi_dd + beta varphi_dot^2 + gamma = 0`` at every speed, so
+``J = -2 varphi_dot beta I / alpha`` there, and ``J_{varphi_dot} = 0`` at ``I = 0``
+(about 1e-13 in floating point; ``docs/testing.md``). It is left out.
 """
 
 from __future__ import annotations
@@ -119,7 +123,7 @@ class TransverseLinearization:
         xi = ca.vertcat(th + y, phi, th1 * vd + yd, vd)
         _, qdd, _ = self._pfl(reduced, xi, v)
         jdot = 2 * vd * (qdd[1] + (beta * (vd**2 - i_sym) + gamma) / alpha)
-        args = ca.vertcat(y, yd, i_sym, vd, v)
+        args = ca.vertcat(y, yd, i_sym, v)
         grad = ca.jacobian(jdot, args)
         zero = {y: 0, yd: 0, i_sym: 0, v: 0}
         grad0 = ca.substitute(grad, ca.vertcat(*zero.keys()), ca.DM.zeros(4))
@@ -164,16 +168,16 @@ class TransverseLinearization:
     ) -> tuple[FloatArray, FloatArray]:
         rows = np.asarray(
             self._f_row3(phi.reshape(1, -1), vd.reshape(1, -1), self.reduced.parameter_values)
-        ).reshape(-1, 5)
+        ).reshape(-1, 4)
         n = rows.shape[0]
         a = np.zeros((n, 3, 3))
         a[:, 0, 1] = 1.0
         a[:, 2, 0] = rows[:, 0]
         a[:, 2, 1] = rows[:, 1]
-        a[:, 2, 2] = rows[:, 2] + rows[:, 3] / (2 * vd)
+        a[:, 2, 2] = rows[:, 2]
         b = np.zeros((n, 3))
         b[:, 1] = 1.0
-        b[:, 2] = rows[:, 4]
+        b[:, 2] = rows[:, 3]
         return a.reshape((*shape, 3, 3)), b.reshape((*shape, 3))
 
     def torque_channel(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
