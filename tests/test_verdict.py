@@ -138,3 +138,144 @@ def test_the_readme_stabilized_run_is_held_and_says_so_in_its_file(tmp_path, cap
     meta = json.loads((out / "run.json").read_text())
     assert meta["metadata"]["verdict"]["verdict"] == "held"
     assert meta["summary"]["verdict"] == "held"
+
+
+# -- what each rule rests on (docs/testing.md: the mutants these tests kill) -----------
+
+
+def _offset_where(run: SimulationResult, mask, offset: float) -> SimulationResult:
+    """``run`` with ``theta`` off by ``offset`` (rad) at the samples of ``mask``."""
+    from dataclasses import replace
+
+    states = run.states.copy()
+    states[mask, 0] += offset
+    return replace(run, states=states)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_only_the_last_period_in_phase_is_judged(reduced, sign):
+    """Three periods of the orbit (and their mirror image, a clockwise run): a 0.03 rad
+    error that ends before the last period in phase is forgotten, one in the first tenth
+    of the last period is not."""
+    from test_mirror import MIRROR_LAUNCH, mirrored
+
+    base = orbit_run(reduced, periods=3)
+    launch = LAUNCH if sign > 0 else MIRROR_LAUNCH
+    period = reduced.period
+    # Phase before the end (in periods), counted in the direction of motion.
+    before_end = (base.states[-1, 1] - base.states[:, 1]) / period
+    early = _offset_where(base, before_end > 1.05, 0.03)
+    late = _offset_where(base, (before_end > 0.9) & (before_end < 0.99), 0.03)
+    if sign < 0:
+        early, late = mirrored(early), mirrored(late)
+    v_early = judge(early, reduced, launch)
+    assert v_early.verdict == "held", v_early.reason
+    assert max(v_early.last_period_max) < 1e-5
+    v_late = judge(late, reduced, launch)
+    assert v_late.verdict == "completed_not_held"
+    assert v_late.last_period_max[0] == pytest.approx(0.03, rel=1e-6)
+    assert "over the last period" in v_late.reason
+
+
+def test_a_run_shorter_than_a_period_is_judged_whole_and_says_so(reduced):
+    run = orbit_run(reduced, periods=1, theta_offset=0.03)
+    half = run.t.size // 2
+    short = SimulationResult(
+        **{
+            name: getattr(run, name)[:half]
+            for name in (
+                "t",
+                "states",
+                "u",
+                "normal_force",
+                "friction_force",
+                "energy",
+                "vhc_error",
+                "iom_error",
+            )
+        },
+        status="completed",
+        message="ran",
+    )
+    v = judge(short, reduced, LAUNCH)
+    assert v.verdict == "completed_not_held"
+    assert "over the whole run (shorter than one period)" in v.reason
+    long = judge(orbit_run(reduced, periods=2, theta_offset=0.03), reduced, LAUNCH)
+    assert "over the last period" in long.reason and "whole run" not in long.reason
+
+
+def test_a_run_without_a_finite_state_failed_and_reports_no_error(reduced):
+    run = orbit_run(reduced)
+    v = judge(orbit_run(reduced, states=np.full_like(run.states, np.nan)), reduced, LAUNCH)
+    assert v.verdict == "failed" and v.reason == "ran"
+    assert len(v.last_period_max) == 3 and all(np.isnan(v.last_period_max))
+    d = v.to_dict()
+    assert set(d["last_period_max_abs"]) == {"y_rad", "y_dot_rad_s", "I_rad2_s2"}
+
+
+@pytest.mark.parametrize(
+    ("status", "verdict"),
+    [("singular", "failed"), ("failed", "failed"), ("contact_lost", "contact_lost")],
+)
+def test_an_early_end_keeps_the_runs_own_message(reduced, status, verdict):
+    v = judge(orbit_run(reduced, status=status, message="the run's words"), reduced, LAUNCH)
+    assert v.verdict == verdict and v.reason == "the run's words"
+
+
+def test_a_ball_that_stops_at_a_sample_or_between_samples_rolled_back(reduced):
+    """``varphi_dot`` exactly 0 at one sample is a stop; a reversal the continuous loop
+    saw between two samples (``rolled_one_way`` False in the run's metadata) counts like
+    one in the samples; the metadata's True changes nothing."""
+    run = orbit_run(reduced)
+    states = run.states.copy()
+    states[50, 3] = 0.0
+    stopped = judge(orbit_run(reduced, states=states), reduced, LAUNCH)
+    assert stopped.verdict == "rolled_back" and not stopped.rolled_one_way
+    between = judge(orbit_run(reduced, metadata={"rolled_one_way": False}), reduced, LAUNCH)
+    assert between.verdict == "rolled_back" and not between.rolled_one_way
+    fine = judge(orbit_run(reduced, metadata={"rolled_one_way": True}), reduced, LAUNCH)
+    assert fine.verdict == "held" and fine.rolled_one_way
+
+
+def test_the_i_tolerance_uses_the_orbits_largest_speed_wherever_the_launch_is(reduced):
+    """Launched at varphi0 = 0.7 on the same orbit (the speed there from the orbit's own
+    samples), the limit is still 2 % of the largest varphi_dot^2, 4.3^2 at varphi = 0
+    and pi, which the launch phase's own grid only approaches (to ~1e-5)."""
+    orbit = nominal_orbit(reduced, *LAUNCH, points=4001)
+    speed = float(np.interp(0.7, orbit.varphi, orbit.varphi_dot))
+    v = judge(orbit_run(reduced), reduced, (0.7, speed))
+    assert v.limits[2] == pytest.approx(0.02 * 4.3**2, rel=1e-4)
+
+
+def test_without_ticks_the_verdict_is_not_per_tick(reduced):
+    v = judge(orbit_run(reduced), reduced, LAUNCH)
+    assert v.per_tick is False
+    assert v.to_dict()["judged_per_tick"] is False
+
+
+def test_the_verdict_goes_into_the_runs_metadata_under_its_names(reduced):
+    """The names a run's JSON file carries the verdict under, each with the verdict's own
+    value, and the run's other metadata kept (the caller's run unchanged)."""
+    from butterfly_robot.simulation.verdict import with_verdict
+
+    run = orbit_run(reduced, theta_offset=0.03, metadata={"kept": 1})
+    limit = 0.5 * float(np.max(np.abs(run.u)))
+    v = judge(run, reduced, LAUNCH, torque_limit=limit)
+    out = with_verdict(run, v)
+    assert out.metadata["kept"] == 1 and run.metadata == {"kept": 1}
+    d = out.metadata["verdict"]
+    assert d == {
+        "verdict": v.verdict,
+        "verdict_reason": v.reason,
+        "rolled_one_way": True,
+        "last_period_max_abs": {
+            "y_rad": v.last_period_max[0],
+            "y_dot_rad_s": v.last_period_max[1],
+            "I_rad2_s2": v.last_period_max[2],
+        },
+        "hold_limits": {"y_rad": 0.01, "y_dot_rad_s": 0.1, "I_rad2_s2": v.limits[2]},
+        "torque_saturated_fraction": v.saturated_fraction,
+        "judged_per_tick": False,
+    }
+    assert v.verdict == "torque_saturated" and 0.05 < v.saturated_fraction < 1
+    json.dumps(d)

@@ -56,7 +56,13 @@ _NOT_CLI = ["-k", "not test_backward_rolling_run and not test_the_readme_stabili
 MODULES: dict[str, tuple[list[str], list[str]]] = {
     "verdict": (
         ["src/butterfly_robot/simulation/verdict.py"],
-        ["tests/test_verdict.py", "tests/test_hold_factor.py", *_MIRROR_VERDICT, *_NOT_CLI],
+        [
+            "tests/test_verdict.py",
+            "tests/test_hold_factor.py",
+            "tests/test_per_tick.py::test_a_peak_between_two_samples_is_judged_on_the_tick",
+            *_MIRROR_VERDICT,
+            *_NOT_CLI,
+        ],
     ),
     "logs": (
         ["src/butterfly_robot/logs/*.py"],
