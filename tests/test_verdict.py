@@ -231,10 +231,36 @@ def test_a_ball_that_stops_at_a_sample_or_between_samples_rolled_back(reduced):
     states[50, 3] = 0.0
     stopped = judge(orbit_run(reduced, states=states), reduced, LAUNCH)
     assert stopped.verdict == "rolled_back" and not stopped.rolled_one_way
+    assert "varphi_dot changed sign: the ball stopped or rolled back" in stopped.reason
     between = judge(orbit_run(reduced, metadata={"rolled_one_way": False}), reduced, LAUNCH)
     assert between.verdict == "rolled_back" and not between.rolled_one_way
     fine = judge(orbit_run(reduced, metadata={"rolled_one_way": True}), reduced, LAUNCH)
     assert fine.verdict == "held" and fine.rolled_one_way
+    assert "the transverse error stays within tolerance over the last period" in fine.reason
+
+
+def test_an_ideal_loop_that_ended_on_the_torque_limit_says_why(reduced):
+    """Status ``torque_limit`` (the ideal loop stopped at the limit) is saturated whatever
+    the fraction, with the loop's own message; a fraction over the setting says it."""
+    v = judge(orbit_run(reduced, status="torque_limit", message="hit the limit"), reduced, LAUNCH)
+    assert v.verdict == "torque_saturated" and v.reason == "hit the limit"
+    run = orbit_run(reduced)
+    limit = 0.5 * float(np.max(np.abs(run.u)))
+    frac = judge(run, reduced, LAUNCH, torque_limit=limit)
+    assert frac.verdict == "torque_saturated"
+    assert f"|u| sat on the torque limit for {frac.saturated_fraction:.1%} of the run" in (
+        frac.reason
+    )
+    assert "(more than hold.saturation_fraction = 0.05)" in frac.reason
+
+
+def test_an_i_error_is_named_in_the_reason(reduced):
+    run = orbit_run(reduced)
+    states = run.states.copy()
+    states[:, 3] *= 1.05  # I = 0.1025 Y*, over 2 % of the largest Y*
+    v = judge(orbit_run(reduced, states=states), reduced, LAUNCH)
+    assert v.verdict == "completed_not_held"
+    assert "|I| = " in v.reason and "|y| = " not in v.reason
 
 
 def test_the_i_tolerance_uses_the_orbits_largest_speed_wherever_the_launch_is(reduced):
