@@ -305,3 +305,10 @@ def test_the_verdict_goes_into_the_runs_metadata_under_its_names(reduced):
     }
     assert v.verdict == "torque_saturated" and 0.05 < v.saturated_fraction < 1
     json.dumps(d)
+
+
+def test_the_direction_is_the_sign_of_the_launch_speed_however_slow(reduced):
+    """A ball that turns counter-clockwise at every sample did not roll back, whatever
+    the launch speed it is judged against (here 0.5 rad/s, far below the run's)."""
+    v = judge(orbit_run(reduced), reduced, (0.0, 0.5))
+    assert v.rolled_one_way and v.verdict == "completed_not_held"
