@@ -233,7 +233,7 @@ def test_a_ball_that_stops_at_a_sample_or_between_samples_rolled_back(reduced):
     assert stopped.verdict == "rolled_back" and not stopped.rolled_one_way
     assert "varphi_dot changed sign: the ball stopped or rolled back" in stopped.reason
     between = judge(orbit_run(reduced, metadata={"rolled_one_way": False}), reduced, LAUNCH)
-    assert between.verdict == "rolled_back" and not between.rolled_one_way
+    assert between.verdict == "rolled_back" and between.rolled_one_way is False
     fine = judge(orbit_run(reduced, metadata={"rolled_one_way": True}), reduced, LAUNCH)
     assert fine.verdict == "held" and fine.rolled_one_way
     assert "the transverse error stays within tolerance over the last period" in fine.reason
@@ -263,13 +263,14 @@ def test_an_i_error_is_named_in_the_reason(reduced):
     assert "|I| = " in v.reason and "|y| = " not in v.reason
 
 
-def test_the_i_tolerance_uses_the_orbits_largest_speed_wherever_the_launch_is(reduced):
-    """Launched at varphi0 = 0.7 on the same orbit (the speed there from the orbit's own
-    samples), the limit is still 2 % of the largest varphi_dot^2, 4.3^2 at varphi = 0
-    and pi, which the launch phase's own grid only approaches (to ~1e-5)."""
+@pytest.mark.parametrize("varphi0", [0.7, 2.5])
+def test_the_i_tolerance_uses_the_orbits_largest_speed_wherever_the_launch_is(reduced, varphi0):
+    """Launched at ``varphi0`` on the same orbit (the speed there from the orbit's own
+    samples), the limit is still 2 % of the largest varphi_dot^2, 4.3^2 at varphi = pi,
+    which the launch phase's own grid only approaches (to ~1e-5)."""
     orbit = nominal_orbit(reduced, *LAUNCH, points=4001)
-    speed = float(np.interp(0.7, orbit.varphi, orbit.varphi_dot))
-    v = judge(orbit_run(reduced), reduced, (0.7, speed))
+    speed = float(np.interp(varphi0, orbit.varphi, orbit.varphi_dot))
+    v = judge(orbit_run(reduced), reduced, (varphi0, speed))
     assert v.limits[2] == pytest.approx(0.02 * 4.3**2, rel=1e-4)
 
 
