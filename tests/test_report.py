@@ -119,7 +119,20 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     # The configured robot with another motion: same ball, frame and hardware.
     base = load_config(None)
     assert exported.params == base.params and exported.hardware == base.hardware
-    assert exported.vhc.to_config() == rec["design"]["vhc"]
+    # It is the candidate the hold stage kept: the design's optimum or one of the other
+    # admissible motions the design listed, each run in the same realistic runs.
+    sel = rec["candidates"]
+    kept = sel["candidates"][sel["kept"]]
+    assert [c["kept"] for c in sel["candidates"]].count(True) == 1
+    assert exported.vhc.to_config() == kept["vhc"]
+    assert exported.launch.varphi_dot == kept["launch_speed_rad_s"]
+    screen = [(rec["design"]["vhc"], rec["design"]["launch_speed_rad_s"])] + [
+        (c["vhc"], c["launch_speed_rad_s"]) for c in rec["design"]["candidates"]
+    ]
+    assert [(c["vhc"], c["launch_speed_rad_s"]) for c in sel["candidates"]] == screen
+    assert sel["candidates"][0]["source"] == "hold optimum"
+    assert all(c["runs"] == 2 and c["hold_factor"]["runs"] == 2 for c in sel["candidates"])
+    assert sel["spec"]["seed"] == 0 and sel["spec"]["theta_error"] == 0.05
     p = plan(exported)
     assert rec["orbit"]["friction_coefficient_required"] == pytest.approx(
         p.orbit.friction_coefficient_required, rel=1e-9
@@ -128,7 +141,8 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     # its worst plant's), and so does the nominal orbit.
     hw = exported.hardware
     # The design accepts a constraint value down to -1e-6; the torque's is scaled by 10.
-    worst = rec["design"]["metrics"]
+    i = sel["kept"]
+    worst = rec["design"]["metrics"] if i == 0 else rec["design"]["candidates"][i - 1]["metrics"]
     assert worst["friction"] <= hw.friction_coefficient - hw.friction_margin + 1e-6
     assert worst["torque"] <= 0.5 * hw.torque_limit + 1e-7
     assert p.within_hardware
@@ -151,6 +165,7 @@ def test_recommended_motion_is_designed_run_and_exported(report):
     assert mc["spec"]["theta_error"] == 0.05 and mc["spec"]["speed_error"] == 0.1
     page = (report / "index.html").read_text()
     assert "recommended motion" in page and f"{exported.vhc.c:.4g}" in page
+    assert "The candidates of the hold stage" in page and html.escape(kept["reason"]) in page
 
 
 def test_page_is_self_contained(report):

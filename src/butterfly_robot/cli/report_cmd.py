@@ -35,6 +35,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             progress=say,
             executor=executor,
             runs=args.runs,
+            candidate_runs=args.candidate_runs,
         )
     print(f"wrote {res.out}/index.html ({res.wall_time:.1f} s); open it in a browser")
     rec = res.summary.get("recommended") or {}
@@ -43,6 +44,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         held, runs = (mc.get("verdicts") or {}).get("held", 0), mc.get("runs", 0)
         verdict = (rec.get("realistic") or {}).get("verdict")
         # The count, not a rounded percentage: 197 of 200 is neither 98 % nor 99 %.
+        sel = rec.get("candidates")
+        if sel:
+            kept = sel["candidates"][sel["kept"]]
+            print(
+                f"hold stage: kept the {kept['source']} of {len(sel['candidates'])} "
+                f"candidates ({kept['held']} of {kept['runs']} runs held, k99 "
+                f"{_k(kept['hold_factor']['k99'])})"
+            )
         print(
             f"recommended motion: {rec['config']['vhc']}, launch "
             f"{rec['config']['launch']['varphi_dot']:.6g} rad/s; long realistic run {verdict}, "
@@ -55,6 +64,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     # input: exit 1 (docs/reliability.md).
     print(f"no recommended motion: {(rec.get('design') or {}).get('message')}")
     return 1
+
+
+def _k(v: float | None) -> str:
+    return "inf" if v is None else f"{v:.3g}"
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
@@ -109,6 +122,15 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         default=None,
         metavar="N",
         help="runs of the recommended motion's realistic Monte-Carlo (default 200; 4 with --quick)",
+    )
+    p.add_argument(
+        "--candidate-runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="realistic runs of each candidate motion of the hold stage, the same draws "
+        "for each; the lowest k99 is recommended (default 50; 2 with --quick; 0: no "
+        "stage, the design's optimum)",
     )
     add_cluster_arguments(p)
     p.add_argument(

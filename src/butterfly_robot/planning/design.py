@@ -57,6 +57,7 @@ from butterfly_robot.planning.vhc import VHC, AtanVHC, CustomVHC, FourierVHC, Si
 
 __all__ = [
     "OBJECTIVES",
+    "DesignCandidate",
     "DesignConstraints",
     "DesignResult",
     "design_vhc",
@@ -108,6 +109,10 @@ GRID_FULL_NEIGHBOURHOOD = 3
 #: Most moves of the refinement: a bound, never reached from a COBYLA end point
 #: (COBYLA's tolerance is at most one grid step); reaching it is reported.
 GRID_MAX_MOVES = 500
+#: Most grid points of the screen's least-friction evaluations tried as a candidate
+#: (``design_vhc(..., candidates=True)``): each is one evaluation; the first admissible
+#: one is kept.
+CANDIDATE_SNAP_TRIES = 4
 #: Significant digits of every metric the optimizer sees. Quadratures, exponentials
 #: and sums differ between CPUs in their last bits (vectorized kernels chosen at run
 #: time), and COBYLA's path amplifies such differences into another end point along
@@ -173,6 +178,42 @@ class DesignConstraints:
 
 
 @dataclass(frozen=True)
+class DesignCandidate:
+    """An admissible motion of the design other than its optimum (``candidates=True``).
+
+    Attributes
+    ----------
+    source : str
+        Where it comes from: ``"COBYLA start k"`` (the end of the k-th COBYLA run that
+        did not give the optimum, refined on the grid as the optimum is) or ``"least
+        friction"`` (of the admissible candidates the search evaluated, the one with the
+        least friction need, rounded to its grid point).
+    vhc : VHC
+    launch_speed : float
+        rad/s.
+    value : float
+        The design's objective there (the screen's value: ``hold_gap`` for ``hold``).
+    metrics : dict
+        Its metrics (the worst plant's, if robust), as :attr:`DesignResult.metrics`.
+    """
+
+    source: str
+    vhc: VHC
+    launch_speed: float
+    value: float
+    metrics: dict[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "vhc": self.vhc.to_config(),
+            "launch_speed_rad_s": self.launch_speed,
+            "value": self.value,
+            "metrics": self.metrics,
+        }
+
+
+@dataclass(frozen=True)
 class DesignResult:
     """The optimum (or the reason there is none).
 
@@ -193,6 +234,9 @@ class DesignResult:
     constraints: DesignConstraints = field(default_factory=DesignConstraints)
     converged: bool = True
     robust: MismatchSet | None = None
+    #: Admissible motions besides the optimum, on the grid, in ascending objective
+    #: (``design_vhc(..., candidates=True)``; empty otherwise).
+    candidates: tuple[DesignCandidate, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -208,6 +252,7 @@ class DesignResult:
             "converged": self.converged,
             "constraints": asdict(self.constraints),
             "robust": None if self.robust is None else self.robust.to_dict(),
+            "candidates": [c.to_dict() for c in self.candidates],
         }
 
 
@@ -503,6 +548,48 @@ class _Problem:
         m = self.metrics_at(z)
         return "friction" in m and all(v >= -1e-6 for v in _constraint_values(m, self.cons))
 
+    def on_grid(self, z: FloatArray) -> FloatArray:
+        """The grid point nearest ``z``, as :meth:`refine_on_grid` writes it (the same
+        bits for the same index)."""
+        steps = np.array([GRID_STEP_COEFFICIENT] * self.n + [GRID_STEP_LAUNCH])
+        per_unit = np.rint(1.0 / steps)
+        idx = np.rint(np.asarray(z, dtype=float) / steps).astype(np.int64)
+        return np.asarray(idx / per_unit, dtype=float)
+
+    def candidates(
+        self, optimum: FloatArray, ends: list[FloatArray]
+    ) -> list[tuple[str, FloatArray]]:
+        """Admissible grid points besides ``optimum`` (:class:`DesignCandidate`), as
+        ``(source, z)``: each feasible COBYLA end of ``ends`` (in start order) refined
+        on the grid, then the least-friction admissible point of the evaluations made
+        so far rounded to its grid point (the first of :data:`CANDIDATE_SNAP_TRIES`
+        that is admissible there). Points already listed are skipped."""
+        seen = {tuple(self.on_grid(optimum))}
+        out: list[tuple[str, FloatArray]] = []
+
+        def add(source: str, zg: FloatArray) -> bool:
+            key = tuple(zg)
+            if key in seen or not self.feasible(zg):
+                return False
+            seen.add(key)
+            out.append((source, zg))
+            return True
+
+        for k, zs in enumerate(ends):
+            if self.feasible(zs):
+                add(f"COBYLA start {k + 1}", self.refine_on_grid(zs)[0])
+        # The evaluations so far, ordered by friction need, then by the point (a total
+        # order: the same choice whatever order the cache was filled in).
+        admissible = sorted(
+            (m["friction"], key)
+            for key, m in list(self.cache.items())
+            if "friction" in m and all(v >= -1e-6 for v in _constraint_values(m, self.cons))
+        )
+        for _, key in admissible[:CANDIDATE_SNAP_TRIES]:
+            if add("least friction", self.on_grid(np.asarray(key, dtype=float))):
+                break
+        return out
+
     def refine_on_grid(self, z: FloatArray) -> tuple[FloatArray, int]:
         """The grid point (multiples of :data:`GRID_STEP_COEFFICIENT` and
         :data:`GRID_STEP_LAUNCH`) reached from ``z`` by moves to the best feasible
@@ -631,6 +718,7 @@ def design_vhc(
     progress: Callable[[int], None] | None = None,
     parallel: bool = False,
     executor: Executor | None = None,
+    candidates: bool = False,
 ) -> DesignResult:
     """Optimize a VHC family and the launch speed for ``objective`` under ``constraints``.
 
@@ -652,6 +740,12 @@ def design_vhc(
     :func:`butterfly_robot.cluster.run_tasks`). Every task evaluates its own
     candidates; their caches are merged afterwards, so the result, its evaluation count
     included, is the serial one (progress then only counts the merges).
+
+    With ``candidates=True`` the result also lists other admissible motions on the
+    grid (:attr:`DesignResult.candidates`, :meth:`_Problem.candidates`): the other
+    COBYLA end refined as the optimum is, and the least-friction admissible point the
+    search evaluated. They cost a few evaluations more, which ``evaluations`` and the
+    message do not count (those describe the search, the same either way).
 
     Returns a :class:`DesignResult`; an infeasible request ends with ``success=False``
     and a message that names the violated constraints, not with an exception.
@@ -769,9 +863,24 @@ def design_vhc(
         else "; NOT CONVERGED: COBYLA used its evaluation budget before its tolerance "
         "(raise --max-evaluations)"
     )
+    evaluations = len(cache)
+    others: tuple[DesignCandidate, ...] = ()
+    if candidates:
+        points = prob.candidates(z, [e[0] for e in ends])
+        others = tuple(
+            sorted(
+                (
+                    DesignCandidate(
+                        source, build(zc[:n]), float(zc[n]), fun(zc), dict(metrics_at(zc))
+                    )
+                    for source, zc in points
+                ),
+                key=lambda c: c.value,
+            )
+        )
     return DesignResult(
         True,
-        f"best of {COBYLA_STARTS} COBYLA runs after {len(cache)} evaluations "
+        f"best of {COBYLA_STARTS} COBYLA runs after {evaluations} evaluations "
         f"({best[2] if best else ''}){grid_note}{note}",
         family,
         build(z[:n]),
@@ -779,10 +888,11 @@ def design_vhc(
         objective,
         _objective_value(objective, m, cons.weights),
         m,
-        len(cache),
+        evaluations,
         cons,
         converged,
         robust,
+        others,
     )
 
 

@@ -124,6 +124,7 @@ def _recommended_summary(study: Study) -> dict[str, Any] | None:
         out["realistic"] = _run_summary(study.recommended_realistic)
         rob = study.recommended_robustness
         out["robustness"] = rob.summary() if rob is not None else None
+    out["candidates"] = rec.selection.to_dict() if rec.selection is not None else None
     return out
 
 
@@ -211,6 +212,44 @@ def _side_by_side(s: dict[str, Any]) -> list[tuple[str, Any, Any]]:
             hold(rec.get("robustness")),
         ),
     ]
+
+
+def _candidates_html(summary: dict[str, Any]) -> list[str]:
+    """The hold stage's table: every candidate, its Monte-Carlo and why it was kept or
+    dropped (nothing if the stage did not run)."""
+    sel = (summary.get("recommended") or {}).get("candidates")
+    if not sel:
+        return []
+
+    def num(v: float | None) -> str:
+        return "inf" if v is None else f"{v:.3g}"
+
+    spec = sel["spec"]
+    rows = [
+        "<h3>The candidates of the hold stage</h3>",
+        "<p>The design above is the screen; of its admissible motions the report "
+        "recommends the one whose realistic Monte-Carlo has the lowest hold factor "
+        "k99, a motion that loses the ball in any run only if every candidate does, "
+        "ties in the screen's order (<code>reproduce --candidate-runs N</code>; 0 skips "
+        f"the stage). Each candidate ran the same {spec['runs']} runs of "
+        f"{spec['duration']:g} s (seed {spec['seed']}); the recommended motion's "
+        "Monte-Carlo below starts with the kept one's.</p>",
+        "<table><tr><th>candidate</th><th>VHC</th><th>launch (rad/s)</th>"
+        "<th>screen: hold gap</th><th>held</th><th>off the orbit</th><th>k99</th>"
+        "<th>k50</th><th>kept or dropped</th></tr>",
+    ]
+    for c in sel["candidates"]:
+        vhc = ", ".join(f"{k} = {v:.4g}" for k, v in c["vhc"].items() if isinstance(v, float))
+        hf = c["hold_factor"]
+        rows.append(
+            f"<tr><td>{html.escape(c['source'])}</td><td>{html.escape(vhc)}</td>"
+            f"<td>{c['launch_speed_rad_s']:.4g}</td><td>{_fmt(c['screen_value'])}</td>"
+            f"<td>{c['held']} of {c['runs']}</td><td>{c['off_orbit']}</td>"
+            f"<td>{num(hf['k99'])}</td><td>{num(hf['k50'])}</td>"
+            f"<td>{html.escape(c['reason'])}</td></tr>"
+        )
+    rows.append("</table>")
+    return rows
 
 
 def _thesis_table(study: Study, s: dict[str, Any]) -> list[dict[str, Any]]:
@@ -395,6 +434,7 @@ def _page(summary: dict[str, Any], figures: dict[str, str], anim: list[dict[str,
         for k, a, b in _side_by_side(summary)
     ]
     parts.append("</table>")
+    parts += _candidates_html(summary)
     parts.append("<h2>Key numbers</h2><table><tr><th>quantity</th><th>value</th></tr>")
     parts += [
         f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in _key_numbers(summary)
@@ -433,11 +473,15 @@ def reproduce(
     progress: Callable[[str], None] | None = None,
     executor: Executor | None = None,
     runs: int | None = None,
+    candidate_runs: int | None = None,
 ) -> ReproduceResult:
     """Run the study for ``config`` and write the report folder ``out``.
 
     ``runs`` sets the recommended motion's Monte-Carlo runs (default
-    :data:`~butterfly_robot.report.study.RECOMMENDED_RUNS`: 200, 4 with ``quick``).
+    :data:`~butterfly_robot.report.study.RECOMMENDED_RUNS`: 200, 4 with ``quick``), and
+    ``candidate_runs`` those of each candidate of the hold stage (default
+    :data:`~butterfly_robot.studies.candidates.CANDIDATE_RUNS`: 50, 2 with ``quick``;
+    0 skips the stage and recommends the screen's optimum).
 
     ``export`` names a new file for the recommended motion's config (TOML); it must
     not exist (checked before the study). The report folder holds a copy,
@@ -485,6 +529,7 @@ def reproduce(
             executor=executor,
             on_configured=start_figures,
             runs=runs,
+            candidate_runs=candidate_runs,
         )
         say("figures")
         configured_job = figures[0] if figures else None

@@ -6,9 +6,12 @@ model, energy with the exact and with the thesis' Coriolis matrix); VHC feasibil
 and the admissible ``c``; the nominal orbit and phase portrait; the open-loop
 feed-forward run; the stabilized runs (ideal and realistic); a robustness sample.
 Then the motion the package recommends for this robot (``studies.recommend``: the
-robust design under the config's ``[hardware]`` margins), stabilized for the held
-torque, run for 600 s in the realistic loop and in a 200-run realistic Monte-Carlo
-(|y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch).
+robust design under the config's ``[hardware]`` margins, the screen; then the hold
+stage, ``studies.candidates``: of the screen's few admissible motions, the one whose
+realistic Monte-Carlo of ``candidate_runs`` runs has the lowest ``k99``), stabilized
+for the held torque, run for 600 s in the realistic loop and in a 200-run realistic
+Monte-Carlo (|y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch), whose first runs
+are the kept candidate's (the same draws).
 """
 
 from __future__ import annotations
@@ -62,9 +65,11 @@ from butterfly_robot.simulation import (
 )
 from butterfly_robot.simulation.closed_loop import simulate_closed_loop
 from butterfly_robot.simulation.verdict import judge, with_verdict
+from butterfly_robot.studies.candidates import CANDIDATE_RUNS
 from butterfly_robot.studies.recommend import (
     RecommendedMotion,
     recommend_motion,
+    select_motion,
 )
 from butterfly_robot.studies.robustness import RobustnessResult, RobustnessSpec, run_robustness
 
@@ -84,12 +89,14 @@ STEPS = (
     "realistic",
     "robustness",
     "recommended_design",
+    "recommended_candidates",
     "recommended_runs",
 )
 #: The recommended motion's realistic run and Monte-Carlo (full mode, quick mode).
 RECOMMENDED_RUN_S = (600.0, 5.0)
 RECOMMENDED_RUNS = (200, 4)
-#: Most runs ``reproduce --runs`` takes for the recommended motion's Monte-Carlo.
+#: Most runs ``reproduce --runs`` takes for the recommended motion's Monte-Carlo, and
+#: ``--candidate-runs`` for each candidate's.
 RECOMMENDED_RUNS_MAX = 10_000
 RECOMMENDED_RUN_DURATION_S = (20.0, 2.0)
 #: The Monte-Carlo spread of the recommended motion (as the hold-the-orbit issue asks).
@@ -259,11 +266,15 @@ def run_study(
     executor: Executor | None = None,
     on_configured: Callable[[Study], None] | None = None,
     runs: int | None = None,
+    candidate_runs: int | None = None,
 ) -> Study:
     """Run every step of the study for ``config``; ``quick`` shortens the runs.
 
     ``runs`` is the number of runs of the recommended motion's Monte-Carlo (default
-    :data:`RECOMMENDED_RUNS`, 200 or 4 with ``quick``).
+    :data:`RECOMMENDED_RUNS`, 200 or 4 with ``quick``). ``candidate_runs`` is that of
+    each candidate of the hold stage (default
+    :data:`~butterfly_robot.studies.candidates.CANDIDATE_RUNS`, 50 or 2 with ``quick``;
+    0: no stage, the screen's optimum is recommended).
 
     ``executor`` runs the Monte-Carlos and the design's COBYLA starts (default: a local
     process pool; see
@@ -292,6 +303,14 @@ def run_study(
             if progress is not None:
                 progress(name, STEPS.index(name) + 1, len(STEPS))
 
+    stage = integer(
+        "candidate_runs",
+        CANDIDATE_RUNS[1 if quick else 0] if candidate_runs is None else candidate_runs,
+        lo=0,
+        hi=RECOMMENDED_RUNS_MAX,
+        label="`candidate_runs` (--candidate-runs)",
+    )
+
     def design() -> RecommendedMotion:
         if quick:
             return recommend_motion(
@@ -299,12 +318,13 @@ def run_study(
                 samples=0,
                 max_evaluations=QUICK_DESIGN_EVALUATIONS,
                 starts=[np.array([QUICK_DESIGN_START])],
+                candidates=stage > 0,
             )
         # Forked beside the configured steps, the design runs serially: its pool's
         # workers would rebuild the design problem and its plants, which on the default
         # robot takes 13.3 s of CPU against 6.6 s serially, for 7.5 s of wall time
         # against 6.6 even on an idle machine (the same design).
-        return recommend_motion(config, parallel=not fork, executor=executor)
+        return recommend_motion(config, parallel=not fork, executor=executor, candidates=stage > 0)
 
     # The recommended motion's design needs nothing of the configured motion's steps,
     # which leave a core idle: it starts now, beside them, in a forked child
@@ -312,7 +332,17 @@ def run_study(
     if runs is not None:
         runs = integer("runs", runs, lo=1, hi=RECOMMENDED_RUNS_MAX, label="`runs` (--runs)")
     with Background(design, enabled=fork) as designing:
-        return _run_study(config, quick, step, timings, executor, on_configured, designing, runs)
+        return _run_study(
+            config,
+            quick,
+            step,
+            timings,
+            executor,
+            on_configured,
+            designing,
+            runs,
+            stage,
+        )
 
 
 def _run_study(
@@ -324,6 +354,7 @@ def _run_study(
     on_configured: Callable[[Study], None] | None,
     designing: Background[RecommendedMotion],
     runs: int | None = None,
+    candidate_runs: int = 0,
 ) -> Study:
     fork = executor is None
     params = config.params
@@ -442,7 +473,19 @@ def _run_study(
     rec = designing.result()
     rec_stab = rec_realistic = rec_orbit = None
     rec_robust = rec_feasibility = None
+    step("recommended_candidates")
     if rec.config is not None:
+        # The standard study of the recommended motion; the candidates' is its first runs.
+        rec_spec = RobustnessSpec(
+            runs=RECOMMENDED_RUNS[mode] if runs is None else runs,
+            seed=0,
+            duration=RECOMMENDED_RUN_DURATION_S[mode],
+            theta_error=RECOMMENDED_THETA_ERROR,
+            speed_error=RECOMMENDED_SPEED_ERROR,
+            mu=rec.config.hardware.friction_coefficient,
+        )
+        if candidate_runs > 0:
+            rec = select_motion(rec, replace(rec_spec, runs=candidate_runs), executor=executor)
         rec_plan = plan(rec.config)
         rec_orbit, rec_feasibility = rec_plan.orbit, rec_plan.report
     step("recommended_runs")
@@ -457,19 +500,15 @@ def _run_study(
         )
         rec_stab = stabilizer_from_config(rc, control_rate=rec_opts.control_rate)
         x0r = on_constraint(rec_stab.reduced, rc.launch.varphi, rc.launch.varphi_dot)
-        rec_spec = RobustnessSpec(
-            runs=RECOMMENDED_RUNS[mode] if runs is None else runs,
-            seed=0,
-            duration=RECOMMENDED_RUN_DURATION_S[mode],
-            theta_error=RECOMMENDED_THETA_ERROR,
-            speed_error=RECOMMENDED_SPEED_ERROR,
-            mu=rc.hardware.friction_coefficient,
-        )
+        # The kept candidate's runs are this study's first ones (the same draws).
+        prior = rec.selection.kept_study() if rec.selection is not None else None
+        if prior is not None and prior.spec.runs > rec_spec.runs:
+            prior = None
         rec_realistic, rec_robust = _long_run_beside(
             rec_stab,
             x0r,
             rec_opts,
-            lambda: run_robustness(rc, rec_spec, executor=executor),
+            lambda: run_robustness(rc, rec_spec, executor=executor, prior=prior),
             fork=fork,
         )
         rec_realistic = with_verdict(

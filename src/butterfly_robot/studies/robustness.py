@@ -35,7 +35,7 @@ import math
 import operator
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, cast, overload
 
 import numpy as np
@@ -53,6 +53,7 @@ __all__ = [
     "RobustnessSpec",
     "RunTable",
     "check_study",
+    "run_paired",
     "run_robustness",
     "run_seed",
     "run_seeds",
@@ -442,15 +443,27 @@ def run_seeds(spec: RobustnessSpec) -> list[tuple[list[float], int]]:
 
 
 class _Tasks(Sequence[tuple[Any, ...]]):
-    """The study's task arguments, each made when it is submitted."""
+    """The study's task arguments, each made when it is submitted: for each config of
+    ``config_jsons`` in turn, the runs ``indices`` (default every run of ``spec``)."""
 
-    def __init__(self, config_json: str, spec: RobustnessSpec) -> None:
-        self._config_json = config_json
+    def __init__(
+        self,
+        config_jsons: str | Sequence[str],
+        spec: RobustnessSpec,
+        indices: Sequence[int] | None = None,
+    ) -> None:
+        self._configs = [config_jsons] if isinstance(config_jsons, str) else list(config_jsons)
         self._spec = spec
         self._spec_dict = asdict(spec)
+        self._indices = range(spec.runs) if indices is None else list(indices)
 
     def __len__(self) -> int:
-        return self._spec.runs
+        return len(self._configs) * len(self._indices)
+
+    def locate(self, i: int) -> tuple[int, int]:
+        """``(config, run index)`` of task ``i``."""
+        k, t = divmod(i, len(self._indices))
+        return k, self._indices[t]
 
     def __getitem__(self, i: Any) -> Any:
         if isinstance(i, slice):
@@ -458,8 +471,9 @@ class _Tasks(Sequence[tuple[Any, ...]]):
         j = operator.index(i)
         if not 0 <= j < len(self):
             raise IndexError(j)
-        draws, seed = run_seed(self._spec, j)
-        return (self._config_json, self._spec_dict, j, draws, seed)
+        k, index = self.locate(j)
+        draws, seed = run_seed(self._spec, index)
+        return (self._configs[k], self._spec_dict, index, draws, seed)
 
 
 def _one_run(
@@ -546,6 +560,7 @@ def run_robustness(
     *,
     executor: Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
+    prior: RobustnessResult | None = None,
 ) -> RobustnessResult:
     """Run the study; ``config`` is a :class:`~butterfly_robot.config.RobotConfig`.
 
@@ -556,19 +571,74 @@ def run_robustness(
         a process pool with one worker per core. The result does not depend on it.
     progress : callable, optional
         ``progress(done, total)`` each time a run finishes.
+    prior : RobustnessResult, optional
+        A study of the same ``config`` with the same spec but fewer runs: a run's draws
+        and noise depend only on the seed and its index, so its runs are this study's
+        first ones and are taken as they are (its lost runs are run again). The result
+        is the one without ``prior``.
     """
     sp = spec if spec is not None else RobustnessSpec()
     check_study(config, sp)
     config_json = json.dumps(config.to_dict())
     table = RunTable()
+    indices: list[int] | None = None
+    if prior is not None:
+        if replace(prior.spec, runs=sp.runs) != sp or prior.spec.runs > sp.runs:
+            raise ValueError(
+                f"`prior` is a study of {prior.spec}, not of the first runs of {sp}: "
+                "pass a study with the same spec and at most as many runs, or none"
+            )
+        for run in prior.runs:
+            table.add(run)
+        done = {run.index for run in prior.runs}
+        indices = [i for i in range(sp.runs) if i not in done]
+    tasks = _Tasks(config_json, sp, indices)
     out = run_tasks(
         _one_run,
-        _Tasks(config_json, sp),
+        tasks,
         executor=executor,
         progress=progress,
         collect=lambda i, run: table.add(run),
     )
-    return RobustnessResult(sp, table, out.lost)
+    lost = tuple(replace(t, index=tasks.locate(t.index)[1]) for t in out.lost)
+    return RobustnessResult(sp, table, lost)
+
+
+def run_paired(
+    configs: Sequence[Any],
+    spec: RobustnessSpec,
+    *,
+    executor: Executor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[RobustnessResult]:
+    """The study ``spec`` of each of ``configs`` with the same draws: run ``i`` of every
+    study has the same initial errors, mismatch and noise seed (:func:`run_seed`), so
+    the studies differ only by the configs (a paired comparison). The runs of every
+    study go out as one batch of tasks (one pool, or one round on ``executor``); each
+    study is the one :func:`run_robustness` would return.
+
+    ``progress(done, total)`` counts the runs of all the studies.
+    """
+    if not configs:
+        raise ValueError("`configs` is empty: a paired study needs at least one config")
+    for cfg in configs:
+        check_study(cfg, spec)
+    tasks = _Tasks([json.dumps(cfg.to_dict()) for cfg in configs], spec)
+    tables = [RunTable() for _ in configs]
+    out = run_tasks(
+        _one_run,
+        tasks,
+        executor=executor,
+        progress=progress,
+        collect=lambda i, run: tables[tasks.locate(i)[0]].add(run),
+    )
+    lost: list[list[LostTask]] = [[] for _ in configs]
+    for t in out.lost:
+        k, index = tasks.locate(t.index)
+        lost[k].append(replace(t, index=index))
+    return [
+        RobustnessResult(spec, table, tuple(lk)) for table, lk in zip(tables, lost, strict=True)
+    ]
 
 
 def check_study(config: Any, spec: RobustnessSpec) -> None:
