@@ -278,3 +278,14 @@ def test_the_stage_on_the_defaults_holds_better_than_the_motions_it_replaces():
     before = run_robustness(motion_config(cfg, old.vhc, old.launch.varphi_dot), spec)
     assert kept.k99 <= hold_alone.k99
     assert kept.k99 < before.hold_factor().k99, (kept, before.hold_factor())
+
+
+def test_reproduce_refuses_a_bad_candidate_count_before_the_study(tmp_path, capsys):
+    """``--candidate-runs`` is a whole number >= 0 (0: no stage); a bad one is refused
+    before any step runs (exit 2, the flag named, no report folder)."""
+    from butterfly_robot.cli.main import main
+
+    out = tmp_path / "report"
+    assert main(["reproduce", "--quick", "--candidate-runs", "-1", "--out", str(out)]) == 2
+    assert "--candidate-runs" in capsys.readouterr().err
+    assert not out.exists()
