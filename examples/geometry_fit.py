@@ -3,13 +3,15 @@
     python examples/geometry_fit.py                 # synthetic: full revolutions, rocking
     python examples/geometry_fit.py --log FILE --config CONFIG   # a recorded run
     python examples/geometry_fit.py --offset        # the camera's offset fitted too
+    python examples/geometry_fit.py --plot FILE     # draw the fitted against the truth
 
 The synthetic robot is the config's (default: the package defaults) with a rolling
 radius 3 % larger, seen by a camera whose scale is +0.5 % and rotation 10 mrad
 (noise 0.5 mm, 120 Hz, latency 8 ms). Two recordings of 60 and 30 s: the frame and the
 ball making full revolutions (a sine VHC, c = 0.49), and the ball rocking +-0.3 rad
 about the bottom of the waist of a still frame. docs/identification.md quotes the
-output.
+output. ``--plot FILE`` draws each recording's fitted rolling radius and camera scale
+with their 95 % intervals beside the truth and the config's value.
 """
 
 from __future__ import annotations
@@ -78,8 +80,54 @@ def show(title: str, res: GeometryResult) -> None:
         print(line)
 
 
+def draw(results: dict[str, GeometryResult], plot: str, truth: dict[str, float] | None) -> None:
+    """The fitted rolling radius (mm) and camera scale of each result, with 95 %
+    intervals, the config's value (dashed) and, if given, the truth (solid)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.0))
+    for ax, name, unit, factor in (
+        (axes[0], "rolling_radius", "mm", 1e3),
+        (axes[1], "scale", "-", 1.0),
+    ):
+        labels = []
+        for i, (title, res) in enumerate(results.items()):
+            e = res.estimates.get(name)
+            if e is None:
+                continue
+            ax.errorbar(
+                i,
+                e.value * factor,
+                yerr=1.96 * e.stderr * factor,
+                fmt="o",
+                capsize=4,
+                color="C0" if e.identified else "C3",
+            )
+            labels.append(title)
+            config_value = e.config_value * factor
+        ax.set_xticks(range(len(labels)), labels)
+        ax.set_xlim(-0.6, len(labels) - 0.4)
+        if labels:
+            ax.axhline(config_value, color="k", ls="--", lw=0.8, label="config")
+        if truth is not None and name in truth:
+            ax.axhline(truth[name] * factor, color="k", lw=0.8, label="truth")
+        ax.set_ylabel(f"{name.replace('_', ' ')} ({unit})")
+        ax.legend(fontsize=8)
+    fig.suptitle("fitted, with 95 % intervals (red: not identified)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(plot, dpi=110)
+    print(f"wrote {plot}")
+
+
 def main(
-    log: str | None = None, config: str | None = None, bootstrap: int = 200, offset: bool = False
+    log: str | None = None,
+    config: str | None = None,
+    bootstrap: int = 200,
+    offset: bool = False,
+    plot: str | None = None,
 ) -> dict:
     camera = CAMERA_PARAMETERS if offset else ("scale", "rotation")
     settings = GeometrySettings(bootstrap=bootstrap, camera=camera)
@@ -87,6 +135,8 @@ def main(
         cfg = load_config(config)
         res = fit_geometry(read_log(log), cfg, settings)
         show(f"{log} with {config}", res)
+        if plot:
+            draw({"log": res}, plot, None)
         return {"log": res}
     cfg = load_config(config)
     cfg = replace(cfg, loop={**cfg.loop, "camera_latency_s": LATENCY, "camera_noise_m": NOISE})
@@ -104,6 +154,9 @@ def main(
         truth = TRUTH["scale"] * float(np.hypot(*true.ball_centre(d["phi_rad"])))
         print(f"  the truth at that angle: {(truth - d['model']) * 1e3:+.3f} mm")
         out[title] = res
+    if plot:
+        true_radius = TRUTH["rolling_radius"] * cfg.params.rolling_radius
+        draw(out, plot, {"rolling_radius": true_radius, "scale": TRUTH["scale"]})
     return out
 
 
@@ -113,5 +166,6 @@ if __name__ == "__main__":
     ap.add_argument("--config", default=None, help="the robot's config")
     ap.add_argument("--bootstrap", type=int, default=200, help="block resamples")
     ap.add_argument("--offset", action="store_true", help="fit the camera's offset too")
+    ap.add_argument("--plot", metavar="FILE", help="draw the fitted values (PNG)")
     a = ap.parse_args()
-    main(a.log, a.config, a.bootstrap, a.offset)
+    main(a.log, a.config, a.bootstrap, a.offset, a.plot)

@@ -2,6 +2,7 @@
 
     python examples/hold_map.py [--runs 100] [--config FILE] [--c C ...] [--launch V ...]
                                 [--friction-limit MU] [--sigma-acc S] [--seed N]
+                                [--plot FILE]
 
 For each ``c`` of ``Theta = varphi - c sin(2 varphi)`` and each launch speed of a grid,
 on the robot of examples/recommended_defaults.toml (its loop, hold tolerances and
@@ -11,7 +12,8 @@ realistic study of the README (20 s runs, |y0| <= 0.05 rad, +-10 % launch speed,
 roll one way, or whose nominal torque exceeds the 0.1 N m limit, are listed and not
 simulated. ``--friction-limit`` sets the controller's friction window
 (``[control] friction_limit``), ``--sigma-acc`` the observer's model uncertainty
-(``[loop] observer_sigma_acc``). The default grid takes about 25 s on 2 cores.
+(``[loop] observer_sigma_acc``). The default grid takes about 25 s on 2 cores. ``--plot FILE`` draws
+the map: the share of held runs per (c, launch), grey where not simulated.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ def main(
     friction_limit: float | None = None,
     seed: int = 0,
     sigma_acc: float | None = None,
+    plot: str | None = None,
 ) -> dict[tuple[float, float], int | None]:
     """Held runs per ``(c, launch)`` (``None``: not simulated); prints one line each."""
     base = load_config(config)
@@ -72,7 +75,49 @@ def main(
                 f"held {held} of {runs}  {res.verdicts()}",
                 flush=True,
             )
+    if plot:
+        draw(out, runs, c_values, launches, plot)
     return out
+
+
+def draw(
+    held: dict[tuple[float, float], int | None],
+    runs: int,
+    c_values: tuple[float, ...],
+    launches: tuple[float, ...],
+    plot: str,
+) -> None:
+    """The map of :func:`main`: held runs (% of ``runs``) per ``c`` (rows) and launch
+    speed (columns), grey where not simulated, each cell labelled with its count."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    share = np.full((len(c_values), len(launches)), np.nan)
+    for i, c in enumerate(c_values):
+        for j, v0 in enumerate(launches):
+            n = held[(c, v0)]
+            if n is not None:
+                share[i, j] = 100.0 * n / runs
+    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(launches), 1.4 + 0.6 * len(c_values)))
+    ax.set_facecolor("0.85")
+    im = ax.imshow(np.ma.masked_invalid(share), origin="lower", vmin=0, vmax=100, cmap="viridis")
+    for i, c in enumerate(c_values):
+        for j, v0 in enumerate(launches):
+            n = held[(c, v0)]
+            dark = n is not None and share[i, j] < 60.0
+            label = "-" if n is None else f"{n}"
+            ax.text(j, i, label, ha="center", va="center", color="w" if dark else "k")
+    ax.set_xticks(range(len(launches)), [f"{v:g}" for v in launches])
+    ax.set_yticks(range(len(c_values)), [f"{c:g}" for c in c_values])
+    ax.set_xlabel("launch speed (rad/s)")
+    ax.set_ylabel("c of the sine VHC (-)")
+    fig.colorbar(im, ax=ax, label=f"held (% of {runs} runs)")
+    fig.tight_layout()
+    fig.savefig(plot, dpi=110)
+    print(f"wrote {plot}")
 
 
 if __name__ == "__main__":
@@ -84,5 +129,8 @@ if __name__ == "__main__":
     ap.add_argument("--friction-limit", type=float, metavar="MU")
     ap.add_argument("--seed", type=int, default=0, help="seed of the study (default 0)")
     ap.add_argument("--sigma-acc", type=float, metavar="S")
+    ap.add_argument("--plot", metavar="FILE", help="draw the map (PNG)")
     a = ap.parse_args()
-    main(a.config, a.runs, tuple(a.c), tuple(a.launch), a.friction_limit, a.seed, a.sigma_acc)
+    main(
+        a.config, a.runs, tuple(a.c), tuple(a.launch), a.friction_limit, a.seed, a.sigma_acc, a.plot
+    )

@@ -2,6 +2,7 @@
 
     python examples/identify_synthetic.py logs [--sigma-acc S]
     python examples/identify_synthetic.py logs_slow --slow-second-robot
+    python examples/identify_synthetic.py logs --plot FILE [--bootstrap N]
 
 The robot behind the logs differs from examples/recommended_defaults.toml: frame
 inertia +20 %, ball inertia -20 % (a ball with less of its mass at the shell), axle
@@ -19,6 +20,11 @@ examples/second_robot.toml rolling slowly (the default VHC launched at 3.7 rad/s
 has a ball 10 % heavier, frame inertia +5 %, ball inertia -5 % (relative to the heavier
 ball), Coulomb friction 2.0 / 3.4 mN m and viscous 6.6e-5 N m s: the regime of that
 robot's real recording.
+
+``--plot FILE`` also runs ``identify`` on the written logs (as the command in
+docs/identification.md does, with ``--bootstrap`` resamples, default 200) and draws each
+parameter's estimate with its 95 % interval against the truth, relative to the truth
+(%), and prints the estimates.
 """
 
 import argparse
@@ -61,15 +67,63 @@ def slow_second_robot(out: str) -> None:
     )
 
 
+def plot_identified(out: str, plot: str, bootstrap: int = 200) -> dict[str, tuple]:
+    """Identify the robot from the logs in ``out`` and draw, for each parameter, the
+    estimate and its 95 % interval relative to the truth (%) into ``plot``. Returns
+    ``{name: (truth, estimate, stderr)}`` (SI units)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from butterfly_robot.identification import IdentifySettings, identify
+    from butterfly_robot.logs import read_log
+
+    cfg = load_config(CONFIG)
+    truth = SyntheticTruth().values(cfg)
+    runs = [read_log(Path(out) / n) for n in LOG_NAMES]
+    res = identify(runs, cfg, settings=IdentifySettings(bootstrap=bootstrap))
+    rows = {}
+    for name, true in truth.items():
+        e = res.estimates.get(name)
+        if e is None or e.estimate is None or e.stderr is None:
+            continue
+        rows[name] = (true, e.estimate, e.stderr)
+        print(
+            f"{name:17s} truth {true:.4g}  identified {e.estimate:.4g} +- {e.stderr:.2g} {e.unit}"
+        )
+    names = list(rows)
+    rel = np.array([100.0 * (rows[n][1] / rows[n][0] - 1.0) for n in names])
+    half = np.array([100.0 * 1.96 * rows[n][2] / rows[n][0] for n in names])
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    y = np.arange(len(names))
+    ax.errorbar(rel, y, xerr=half, fmt="o", capsize=3, label="identified, 95 % interval")
+    ax.axvline(0.0, color="k", lw=0.8, label="truth")
+    ax.set_yticks(y, names)
+    ax.invert_yaxis()
+    ax.set_xlabel("(identified - truth) / truth (%)")
+    ax.set_title(f"identify on the synthetic logs ({bootstrap} bootstrap resamples)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plot, dpi=110)
+    print(f"wrote {plot}")
+    return rows
+
+
+#: The logs :func:`main` writes.
+LOG_NAMES = ("rolling_forward.csv", "rolling_backward.log", "frame_only.csv")
+
+
 def main(out: str, sigma_acc: float | None = None) -> None:
     cfg = load_config(CONFIG)
     truth = SyntheticTruth()
     fwd, bwd, frame = synthetic_log_set(cfg, truth, sigma_acc=sigma_acc)
 
     def write(folder: Path) -> None:
-        write_csv_log(fwd, folder / "rolling_forward.csv")
-        write_kv_log(bwd, folder / "rolling_backward.log")
-        write_csv_log(frame, folder / "frame_only.csv")
+        write_csv_log(fwd, folder / LOG_NAMES[0])
+        write_kv_log(bwd, folder / LOG_NAMES[1])
+        write_csv_log(frame, folder / LOG_NAMES[2])
 
     write_folder(Path(out), write, force=False)
     print(
@@ -89,8 +143,12 @@ if __name__ == "__main__":
     ap.add_argument("out", nargs="?", default="logs")
     ap.add_argument("--sigma-acc", type=float, metavar="S")
     ap.add_argument("--slow-second-robot", action="store_true")
+    ap.add_argument("--plot", metavar="FILE", help="identify and draw against the truth (PNG)")
+    ap.add_argument("--bootstrap", type=int, default=200, metavar="N", help="with --plot")
     a = ap.parse_args()
     if a.slow_second_robot:
         slow_second_robot(a.out)
     else:
         main(a.out, a.sigma_acc)
+        if a.plot:
+            plot_identified(a.out, a.plot, a.bootstrap)

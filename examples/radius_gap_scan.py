@@ -1,7 +1,7 @@
 """Which sine motions a ball of the wrong radius can hold at all.
 
     python examples/radius_gap_scan.py [--config FILE] [--c 0.25 0.3 ...] [--above 0.3 1 2 3]
-                                       [--launch 9.0 ...]
+                                       [--launch 9.0 ...] [--plot FILE]
 
 For each sine VHC ``c`` and launch speed (the orbit's minimal launch speed plus each
 ``--above``, rad/s, or each of ``--launch``) it prints the nominal orbit's friction
@@ -10,7 +10,7 @@ need, torque and least speed, and how far the orbit nearest the planned one of a
 of the ``held`` tolerance on |I| (2 % of the orbit's largest varphi_dot^2). Above 1,
 no controller holds a ball that far off against the planned orbit; the radius state of
 the observer can only reach that nearest orbit (docs/stabilization.md, "The ball
-radius").
+radius"). ``--plot FILE`` draws the gap against the launch speed, one line per ``c``.
 
     python examples/radius_gap_scan.py --config FILE --fit
 
@@ -73,6 +73,28 @@ def scan(
     return rows
 
 
+def draw(rows: list[dict], plot: str) -> None:
+    """The rows of :func:`scan`: the gap against the launch speed, one line per ``c``,
+    and the limit 1 above which no controller holds the ball against the planned orbit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    for c in sorted({r["c"] for r in rows}):
+        mine = [r for r in rows if r["c"] == c]
+        ax.plot([r["launch"] for r in mine], [r["gap"] for r in mine], "o-", label=f"c = {c:g}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="the |I| tolerance")
+    ax.set_xlabel("launch speed (rad/s)")
+    ax.set_ylabel("nearest orbit's gap / |I| tolerance (-)")
+    ax.set_title("a ball 5 % small or large")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plot, dpi=110)
+    print(f"wrote {plot}")
+
+
 def fit_errors(config: Path, radius: float = 0.05) -> list[dict]:
     """For ``eps = -radius, +radius``: the largest offset of the nearest orbit, and the
     largest error of the quadratic fit and of its linear part (rad^2/s^2)."""
@@ -103,6 +125,7 @@ def main() -> None:
     ap.add_argument("--above", type=float, nargs="+", default=[0.3, 1.0, 2.0, 3.0])
     ap.add_argument("--launch", type=float, nargs="+", help="launch speeds (rad/s) instead")
     ap.add_argument("--fit", action="store_true", help="the controller's fit of the config")
+    ap.add_argument("--plot", metavar="FILE", help="draw the gap against the launch (PNG)")
     args = ap.parse_args()
     if args.fit:
         print("eps    largest offset  quadratic fit error  linear error (rad^2/s^2)")
@@ -113,11 +136,14 @@ def main() -> None:
             )
         return
     print("c     launch  mu     |u| N m  speed_min  gap / |I| tolerance (ball +-5 %)")
-    for r in scan(args.config, args.c, args.above, launches=args.launch):
+    rows = scan(args.config, args.c, args.above, launches=args.launch)
+    for r in rows:
         print(
             f"{r['c']:.2f}  {r['launch']:6.2f}  {r['friction']:.3f}  {r['torque']:.4f}   "
             f"{r['speed_min']:5.2f}      {r['gap']:.2f}"
         )
+    if args.plot:
+        draw(rows, args.plot)
 
 
 if __name__ == "__main__":

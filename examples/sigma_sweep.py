@@ -1,14 +1,15 @@
 """How often the realistic loop holds the orbit, for several observer model uncertainties.
 
     python examples/sigma_sweep.py [--config FILE ...] [--sigma S ...] [--runs 200]
-                                   [--friction-limit MU] [--mismatch REL]
+                                   [--friction-limit MU] [--mismatch REL] [--plot FILE]
 
 For each config (default: examples/recommended_defaults.toml, examples/robust_orbit.toml
 and examples/second_robot_recommended.toml) and each ``sigma_acc`` (rad/s^2, the
 observer's acceleration uncertainty, ``[loop] observer_sigma_acc``), the README's
 realistic study: 20 s runs, |y0| <= 0.05 rad, +-10 % launch speed, +-5 % mismatch,
 mu = 0.6, seed 0; ``--mismatch`` changes the +-5 %. Prints the verdict counts. About
-6 s per study on 2 cores.
+6 s per study on 2 cores. ``--plot FILE`` draws the share of held runs against
+``sigma_acc``, one line per config.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def main(
     runs: int = 200,
     friction_limit: float | None = None,
     mismatch: float = 0.05,
+    plot: str | None = None,
 ) -> dict[tuple[str, float], dict[str, int]]:
     spec = RobustnessSpec(runs=runs, seed=0, theta_error=0.05, speed_error=0.1, mismatch=mismatch)
     out = {}
@@ -50,6 +52,24 @@ def main(
             held = counts.get("held", 0)
             print(f"{path.name:34s} sigma_acc {sigma:<6g} held {held:3d}  {counts}")
             out[(path.name, sigma)] = counts
+    if plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.4, 3.4))
+        for path in configs:
+            held = [100.0 * out[(path.name, s)].get("held", 0) / runs for s in sigmas]
+            ax.semilogx(sigmas, held, "o-", label=path.name)
+        ax.set_xlabel("observer model uncertainty sigma_acc (rad/s^2)")
+        ax.set_ylabel(f"held (% of {runs} runs)")
+        ax.set_ylim(-5, 105)
+        ax.set_title("realistic study, 20 s runs")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(plot, dpi=110)
+        print(f"wrote {plot}")
     return out
 
 
@@ -60,5 +80,6 @@ if __name__ == "__main__":
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--friction-limit", type=float, metavar="MU")
     ap.add_argument("--mismatch", type=float, default=0.05, metavar="REL")
+    ap.add_argument("--plot", metavar="FILE", help="draw held against sigma_acc (PNG)")
     a = ap.parse_args()
-    main(tuple(a.config), tuple(a.sigma), a.runs, a.friction_limit, a.mismatch)
+    main(tuple(a.config), tuple(a.sigma), a.runs, a.friction_limit, a.mismatch, a.plot)

@@ -23,12 +23,25 @@ TMP = "TMP"
 GALLERY_ARGV: dict[str, list[str]] = {
     "thesis_study.py": ["--plot", f"{TMP}/open_loop_error.png"],
     "custom_shape.py": ["--fast", "--plot", f"{TMP}/custom_shape.png"],
-    "radius_gap_scan.py": ["--c", "0.3", "--above", "1.0"],
+    "radius_gap_scan.py": [
+        *("--c", "0.3", "0.4", "--above", "0.3", "1.0", "2.0"),
+        *("--plot", f"{TMP}/radius_gap.png"),
+    ],
     "loop_sensitivity.py": ["--plot", f"{TMP}/loop_sensitivity.png"],
-    "geometry_fit.py": ["--bootstrap", "10"],
-    "identify_synthetic.py": [f"{TMP}/identify_logs"],
-    "sigma_sweep.py": ["--runs", "4", "--sigma", "0.01", "--config", "@recommended_defaults.toml"],
-    "hold_map.py": ["--runs", "4", "--c", "0.3", "--launch", "8.0"],
+    "geometry_fit.py": ["--bootstrap", "10", "--plot", f"{TMP}/geometry_fit.png"],
+    "identify_synthetic.py": [
+        *(f"{TMP}/identify_logs", "--bootstrap", "10"),
+        *("--plot", f"{TMP}/identified.png"),
+    ],
+    # The hold-aware motion: 4 runs of the defaults' motion hold none at any sigma_acc.
+    "sigma_sweep.py": [
+        *("--runs", "4", "--sigma", "0.05", "0.01", "0.005"),
+        *("--config", "@recommended_hold.toml", "--plot", f"{TMP}/sigma_sweep.png"),
+    ],
+    "hold_map.py": [
+        *("--runs", "4", "--c", "0.25", "0.3", "--launch", "8.0", "9.0"),
+        *("--plot", f"{TMP}/hold_map.png"),
+    ],
 }
 
 #: The scripts the gallery leaves out, and why (their commands stay in their docstrings
@@ -46,6 +59,10 @@ LEFT_OUT: dict[str, str] = {
     "plant_substeps.py": "a 20 s run replayed at several substeps: minutes",
     "sampled_offset_free.py": "return maps of the nonlinear loop: about 30 s of CPU and more",
     "observer_tuning.py": "one 6 s realistic run per sigma_acc: over a minute",
+    "radius_floor.py": (
+        "designs the recommended motion first (about a minute) even for --part geometry"
+        " --seeds 0 --duration 5: about 2 minutes with the defaults"
+    ),
 }
 
 _EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
