@@ -70,8 +70,8 @@ RECOMMEND_DEFAULTS: dict[str, Any] = {
 #: Riccati weights of ``(y, y_dot, I)`` of the recommended motion's controller, when the
 #: config keeps the package's (``[control] q = [10, 1, 1]``, ``r = 1``). With the
 #: observer's radius state the target is an orbit the plant can follow, and a heavier
-#: weight on I holds more runs: on the default robot's recommended motion 581 of 600
-#: with q_I = 1, 592 with 5 and with 10, 585 with 30 (``python
+#: weight on I holds more runs: on the default robot's least-friction design 579 of 600
+#: with q_I = 1, 591 with 5 and with 10, 581 with 30 (``python
 #: examples/radius_estimation.py --q-i Q --motions recommended_defaults.toml``;
 #: docs/stabilization.md, "The ball radius").
 RECOMMENDED_Q = (10.0, 1.0, 5.0)
