@@ -24,8 +24,14 @@ Monte-Carlo of each (the same draws and noise seeds run by run: a paired compari
   torque limit or lost its worker: a motion that loses the ball is kept only if every
   candidate loses it;
 * among those, the lowest hold factor ``k99``
-  (:func:`~butterfly_robot.simulation.hold.hold_factor`);
+  (:func:`~butterfly_robot.simulation.hold.hold_factor`), where ``k99`` within
+  :data:`K99_MARGIN` of the lowest counts as equal;
 * on equal ``k99``, the first in the screen's order.
+
+The margin keeps the choice off the last bits of the machine: a study's sample paths
+are chaotic in them, and the 50-run ``k99`` of the default robot's candidates moved by
+up to 0.03 when the rounding of the gains changed (docs/stabilization.md, "Keeping
+what holds"), while the screen's order is a deterministic grid computation.
 
 With ``N`` runs a candidate, ``k99`` is the ``ceil(0.99 N)``-th smallest run factor:
 for ``N < 100`` the largest, so one run off the orbit makes it ``inf``. Every candidate
@@ -45,6 +51,7 @@ from butterfly_robot.studies.robustness import RobustnessResult, RobustnessSpec
 
 __all__ = [
     "CANDIDATE_RUNS",
+    "K99_MARGIN",
     "CandidateResult",
     "HoldSelection",
     "MotionCandidate",
@@ -55,6 +62,10 @@ __all__ = [
 #: 50 runs of 20 s cost about 1.2 s on two cores; ``reproduce --candidate-runs 0``
 #: skips the stage.
 CANDIDATE_RUNS = (50, 2)
+#: Hold factors within this of the lowest count as equal (the module doc), so a motion
+#: later in the screen's order replaces an earlier one only when its k99 is lower by
+#: more than what rounding alone moves it.
+K99_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -211,38 +222,52 @@ def select_by_hold(
         )
     factors = [s.hold_factor() for s in studies]
     off = [_off_orbit(s) for s in studies]
-    order = sorted(range(len(candidates)), key=lambda i: (off[i] > 0, factors[i].k99, i))
-    best = order[0]
-    kb = factors[best].k99
     n = len(candidates)
+    # Who may be kept: every candidate on the orbit, or all when none is.
+    group = [i for i in range(n) if off[i] == 0] or list(range(n))
+    k_low = min(factors[i].k99 for i in group)
+
+    def equal(i: int) -> bool:
+        return factors[i].k99 <= k_low + K99_MARGIN
+
+    best = next(i for i in group if equal(i))
+    kb = factors[best].k99
     results = []
     for i, (cand, study) in enumerate(zip(candidates, studies, strict=True)):
         k = factors[i].k99
         if i == best:
-            ties = [
-                candidates[j].source
-                for j in order[1:]
-                if (off[j] > 0) == (off[i] > 0) and factors[j].k99 == k
-            ]
-            why = f"kept: the lowest k99 ({_num(k)}) of the {n} candidates"
+            ties = [candidates[j].source for j in group if j != i and equal(j)]
+            if k == k_low:
+                why = f"kept: the lowest k99 ({_num(k)}) of the {n} candidates"
+            else:
+                why = (
+                    f"kept: k99 {_num(k)}, within {K99_MARGIN:g} of the lowest "
+                    f"({_num(k_low)}) of the {n} candidates"
+                )
             if off[i] > 0:
                 why = (
                     f"kept: every candidate had runs off the orbit; of them the lowest "
                     f"k99 ({_num(k)}), {_off_text(study, off[i])}"
                 )
             if ties:
-                why += f"; tied with {', '.join(ties)}, first in the screen's order"
+                why += (
+                    f"; tied (within {K99_MARGIN:g}) with {', '.join(ties)}, first in the "
+                    "screen's order"
+                )
         elif off[i] > 0 and off[best] == 0:
             why = (
                 f"dropped: {_off_text(study, off[i])}, where every run of the kept "
                 f"candidate stayed on it"
             )
-        elif k > kb:
-            why = f"dropped: k99 {_num(k)} above the kept candidate's {_num(kb)}"
+        elif not equal(i):
+            why = (
+                f"dropped: k99 {_num(k)} above the kept candidate's {_num(kb)} by more "
+                f"than {K99_MARGIN:g}"
+            )
         else:
             why = (
-                f"dropped: k99 {_num(k)} equal to the kept candidate's, which comes first "
-                "in the screen's order"
+                f"dropped: k99 {_num(k)} within {K99_MARGIN:g} of the kept candidate's "
+                f"{_num(kb)}, which comes first in the screen's order"
             )
         results.append(
             CandidateResult(
