@@ -140,29 +140,28 @@ def test_ties_go_to_the_screens_order():
     sel = select_by_hold(cands, studies)
     assert [c.hold.k99 for c in sel.candidates] == [sel.candidates[0].hold.k99] * 3
     assert sel.kept.source == "x"
-    assert "tied (within 0.05) with y, z, first in the screen's order" in sel.kept.reason
-    assert "within 0.05 of the kept candidate's" in sel.candidates[1].reason
+    assert "tied (within 0.1) with y, z, first in the screen's order" in sel.kept.reason
+    assert "within 0.1 of the kept candidate's" in sel.candidates[1].reason
     assert select_by_hold(cands[::-1], studies[::-1]).kept.source == "z"
     assert select_by_hold(cands[1:], studies[1:]).kept.source == "y"
 
 
 def test_a_k99_lower_by_less_than_the_margin_does_not_displace_the_screens_order():
     """A later candidate replaces an earlier one only when its k99 is lower by more
-    than K99_MARGIN (the 50-run k99 moves by up to 0.03 with the last bits of the
-    machine): 0.792 against 0.792 - 0.0396 keeps the first; against 0.792 - 0.0594
-    the second."""
+    than K99_MARGIN (the worst of 50 runs ranks close motions badly): 0.792 against
+    0.792 - 0.0792 keeps the first; against 0.792 - 0.1188 the second."""
     from butterfly_robot.studies.candidates import K99_MARGIN
 
-    assert K99_MARGIN == 0.05
+    assert K99_MARGIN == 0.1
     cands = [_candidate("first", 0.26), _candidate("second", 0.27)]
-    near = select_by_hold(cands, [_study(_spread(0.8)), _study(_spread(0.76))])
+    near = select_by_hold(cands, [_study(_spread(0.8)), _study(_spread(0.72))])
     assert near.candidates[1].hold.k99 < near.candidates[0].hold.k99
     assert near.kept.source == "first"
-    assert "within 0.05 of the lowest (0.752)" in near.kept.reason
-    assert "within 0.05 of the kept candidate's 0.792" in near.candidates[1].reason
-    far = select_by_hold(cands, [_study(_spread(0.8)), _study(_spread(0.74))])
+    assert "within 0.1 of the lowest (0.713)" in near.kept.reason
+    assert "within 0.1 of the kept candidate's 0.792" in near.candidates[1].reason
+    far = select_by_hold(cands, [_study(_spread(0.8)), _study(_spread(0.68))])
     assert far.kept.source == "second"
-    assert "above the kept candidate's 0.733 by more than 0.05" in far.candidates[0].reason
+    assert "above the kept candidate's 0.673 by more than 0.1" in far.candidates[0].reason
 
 
 def test_the_selection_refuses_what_is_not_a_paired_comparison():

@@ -129,7 +129,7 @@ def register(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> Non
         default=None,
         metavar="N",
         help="realistic runs of each candidate motion of the hold stage, the same draws "
-        "for each; the lowest k99 is recommended, within 0.05 the first in the design's "
+        "for each; the lowest k99 is recommended, within 0.1 the first in the design's "
         "order (default 50; 2 with --quick; 0: no "
         "stage, the design's optimum)",
     )

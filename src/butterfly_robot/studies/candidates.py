@@ -28,10 +28,13 @@ Monte-Carlo of each (the same draws and noise seeds run by run: a paired compari
   :data:`K99_MARGIN` of the lowest counts as equal;
 * on equal ``k99``, the first in the screen's order.
 
-The margin keeps the choice off the last bits of the machine: a study's sample paths
-are chaotic in them, and the 50-run ``k99`` of the default robot's candidates moved by
-up to 0.03 when the rounding of the gains changed (docs/stabilization.md, "Keeping
-what holds"), while the screen's order is a deterministic grid computation.
+The margin keeps the choice off the noise of a small study. With 50 runs ``k99`` is
+the factor of the single worst run; the sample paths follow the machine's last bits
+(the default robot's candidates moved by up to 0.03 when only the rounding of the
+gains changed), and the worst of 50 runs ranks close motions badly: on the second
+robot the screen's optimum had 1.00 over 50 runs against another candidate's 0.914,
+and 0.87 against 1.05 over 200 (docs/stabilization.md, "Keeping what holds"). The
+screen's order is a deterministic grid computation.
 
 With ``N`` runs a candidate, ``k99`` is the ``ceil(0.99 N)``-th smallest run factor:
 for ``N < 100`` the largest, so one run off the orbit makes it ``inf``. Every candidate
@@ -64,8 +67,8 @@ __all__ = [
 CANDIDATE_RUNS = (50, 2)
 #: Hold factors within this of the lowest count as equal (the module doc), so a motion
 #: later in the screen's order replaces an earlier one only when its k99 is lower by
-#: more than what rounding alone moves it.
-K99_MARGIN = 0.05
+#: more than the worst of 50 runs can rank.
+K99_MARGIN = 0.1
 
 
 @dataclass(frozen=True)
