@@ -50,6 +50,7 @@ def _assert_grid_local_minimum(robot: Robot, res, objective: str, robust=None) -
             assert prob.fun(zn) >= v - GRID_IMPROVEMENT * abs(v) - 1e-12, (dc, dv)
 
 
+@pytest.mark.slow  # two full plain designs: ~40 s
 def test_plain_design_is_the_same_under_rounding_level_perturbations(robot):
     starts = [np.array([0.35])]
     base = design_vhc(robot.dynamics, "sine", "friction", starts=starts)

@@ -305,6 +305,7 @@ def test_reproduce_on_drawn_robots(table, tmp_path_factory) -> None:
         assert summary["recommended"]["design"]["message"].split(":")[0] in page
 
 
+@pytest.mark.slow  # a full `reproduce --quick` whose design searches everything: ~40 s
 def test_a_robot_with_no_admissible_motion_still_gets_its_report(tmp_path) -> None:
     """A motor far too weak for any motion: `reproduce --quick` writes the report, whose
     page states why there is no recommended motion, and exits 1."""
