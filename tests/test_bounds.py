@@ -374,8 +374,18 @@ _DASK_STUDY = textwrap.dedent(
 
 def test_ctrl_c_of_a_dask_study_is_quiet_and_leaves_no_scratch_folder(tmp_path):
     """SIGINT to the whole process group (as a terminal's Ctrl-C): one line, 130, no
-    worker traceback or log, and the temporary folder is as empty as before."""
+    worker traceback or log, and the temporary folder is as empty as before. Port 8787
+    (distributed's default for the scheduler's HTTP routes) is held by another program
+    meanwhile, as on a shared machine with a cluster of its own: no warning about it."""
     pytest.importorskip("distributed")
+    import socket
+
+    holder = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:
+        holder.close()  # already held by another program: the same case
     script = tmp_path / "study.py"
     script.write_text(_DASK_STUDY)
     scratch = tmp_path / "tmp"
@@ -397,6 +407,7 @@ def test_ctrl_c_of_a_dask_study_is_quiet_and_leaves_no_scratch_folder(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert time.perf_counter() - sent < 10
     assert proc.returncode == 130
+    holder.close()
     assert err.strip() == "interrupted", err
     assert list(scratch.iterdir()) == []
 

@@ -24,6 +24,10 @@ __all__ = ["local_cluster_executor"]
 #: Prefix of the scratch folder a study's workers share (one per study, removed after).
 SCRATCH_PREFIX = "butterfly-robot-dask-"
 
+#: Where the scheduler's HTTP routes listen (no dashboard): this machine only, any free
+#: port, so a study never competes for distributed's default port 8787.
+HTTP_ADDRESS = "127.0.0.1:0"
+
 
 class IgnoreInterrupt(WorkerPlugin):
     """Each worker leaves Ctrl-C to the study's process, which stops the workers (as the
@@ -71,6 +75,10 @@ def local_cluster_executor(workers: int) -> Iterator[Executor]:
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # Without a dashboard the scheduler still serves its health routes,
+                # by default on port 8787: on a machine where another cluster holds
+                # that port, distributed warns on the user's stderr. A free local port.
+                scheduler_kwargs={"dashboard_address": HTTP_ADDRESS},
                 local_directory=scratch,
             ) as cluster,
             distributed.Client(cluster) as client,
