@@ -1,4 +1,4 @@
-"""Mutation testing of one core module with mutmut, on one worker, at low priority.
+"""Mutation testing of one core module with mutmut, at low priority.
 
 Usage (from the repository root, with the test extra and the mutation extra installed)::
 
@@ -15,10 +15,12 @@ run, so a mutant costs about the time of the tests that can see it.
 
 The configuration common to every module is ``[tool.mutmut]`` in ``pyproject.toml``;
 this script only sets what differs between modules (``only_mutate``, the test
-selection and ``mutants_dir``) and forces one worker and ``nice`` 10, because the
-machines this runs on are shared (docs/testing.md). ``--summary`` lists the mutants
-that were not killed; ``python tools/mutation.py MODULE --show NAME`` shows one as a
-diff. A run that is interrupted goes on where it stopped when started again.
+selection and ``mutants_dir``) and runs at ``nice`` 10 on one worker unless
+``--workers`` says more, because the machines this runs on are shared
+(docs/testing.md). ``--summary`` lists the mutants that were not killed and
+``--survivors FILE`` writes each of them as a diff;
+``python tools/mutation.py MODULE --show NAME`` shows one. A run that is interrupted goes on
+where it stopped when started again.
 """
 
 from __future__ import annotations
@@ -160,13 +162,45 @@ def _summary(module: str) -> int:
     return 0
 
 
+def _survivors(module: str, out: Path) -> int:
+    """Write the diff of every mutant that was not killed to ``out`` (a new file)."""
+    from mutmut.mutation.data import SourceFileMutationData
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
+    from mutmut.stats import status_by_exit_code
+    from mutmut.utils.file_utils import walk_mutatable_files
+
+    if out.exists():
+        print(f"error: {out} exists; --survivors writes a new file only", file=sys.stderr)
+        return 2
+    parts: list[str] = []
+    for path in walk_mutatable_files():
+        data = SourceFileMutationData(path=path)
+        data.load()
+        for key, code in data.exit_code_by_key.items():
+            status = status_by_exit_code[code]
+            if status in ("killed", "timeout", "not checked"):
+                continue
+            parts.append(f"## {key}: {status}\n\n{get_diff_for_mutant(key, path=path)}\n")
+    tmp = out.with_name(out.name + ".part")
+    tmp.write_text("\n".join(parts), encoding="utf-8")
+    tmp.replace(out)
+    print(f"{len(parts)} mutants written to {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("module", nargs="?", choices=sorted(MODULES))
     parser.add_argument("--count", action="store_true", help="only generate and count")
     parser.add_argument("--summary", action="store_true", help="summary of the last run")
     parser.add_argument("--show", metavar="NAME", help="the diff of one mutant")
+    parser.add_argument(
+        "--survivors", metavar="FILE", type=Path, help="write every survivor's diff to FILE"
+    )
     parser.add_argument("--list", action="store_true", help="the modules and their tests")
+    parser.add_argument(
+        "--workers", type=int, default=1, help="mutants run side by side (default 1)"
+    )
     parser.add_argument(
         "mutants", nargs="*", default=[], help="mutant names or globs (default: all)"
     )
@@ -176,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:15s} {' '.join(files)}\n{'':15s} tests: {' '.join(tests)}")
         return 0 if args.list else 2
 
+    survivors = args.survivors.resolve() if args.survivors else None
     os.chdir(ROOT)
     # The mutants must be imported from mutants/MODULE/src, never from a PYTHONPATH.
     os.environ.pop("PYTHONPATH", None)
@@ -188,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.summary:
         return _summary(args.module)
+    if survivors is not None:
+        return _survivors(args.module, survivors)
     if args.show:
         from mutmut.__main__ import cli
 
@@ -204,7 +241,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from mutmut.__main__ import _run
 
-    _run(args.mutants, max_children=1)
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    _run(args.mutants, max_children=args.workers)
     return _summary(args.module)
 
 
