@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ from butterfly_robot.planning import (
     find_equilibria,
     minimal_launch_speed,
     nominal_orbit,
+    on_constraint,
     plan,
     sine_admissible_interval,
     symmetric_point_threshold,
@@ -135,8 +137,13 @@ def test_integral_of_motion_constant_over_ten_periods(reduced):
 
 def test_stacked_dense_output_is_scipys_polynomial(reduced):
     """The vectorized quadrature table evaluates SciPy's own interpolant, bit for bit,
-    inside the period and at its ends."""
+    inside the period and at its ends. The quadrature is the 8th-order method's (the
+    module doc), so on this SciPy the table is the stacked one, not SciPy's own
+    evaluation (which would make the comparison below compare SciPy with itself)."""
+    from butterfly_robot.planning.reduced import _StackedDop853
+
     q = reduced.period_quadrature(0.0)
+    assert isinstance(q.table, _StackedDop853)
     phi = np.concatenate(
         [np.linspace(q.phi0, q.phi_end, 5001), [q.phi0, q.phi_end], q.sol.sol.ts[1:-1]]
     )
@@ -191,6 +198,17 @@ def test_integral_of_motion_over_periods_when_psi_does_not_close(robot):
         assert abs(varphi[-1]) > 2 * math.pi
         err = iom(varphi, sol.y[1])
         assert np.max(np.abs(err)) <= 1e-8 * vd0**2
+        # The same with the contact angles passed (the inversion skipped), and the
+        # level set's speed is the solution's.
+        assert np.max(np.abs(iom(varphi, sol.y[1], sol.y[0]))) <= 1e-8 * vd0**2
+        np.testing.assert_allclose(iom.speed_squared(varphi), sol.y[1] ** 2, atol=1e-8 * vd0**2)
+    # psi and F keep the shape of varphi: a scalar gives scalars, a table a table.
+    grid = np.linspace(-7.0, 9.0, 6).reshape(2, 3)
+    psi, f = iom.psi_and_f(grid)
+    assert psi.shape == f.shape == (2, 3)
+    psi0, f0 = iom.psi_and_f(grid[1, 2])
+    assert psi0.shape == f0.shape == ()
+    assert (float(psi0), float(f0)) == pytest.approx((psi[1, 2], f[1, 2]), rel=1e-12, abs=1e-12)
 
 
 def test_nominal_orbit_is_periodic(reduced):
@@ -420,3 +438,209 @@ def test_coefficients_at_many_points_compiled_equal_the_virtual_machine(monkeypa
         b = base.with_parameters([c]).coefficients_phi(phi)
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])
+
+
+# -- the reduced dynamics against the full model's own matrices ---------------------------
+
+FOURIER = (-0.3, 0.05)  # Theta = varphi - 0.3 sin 2 varphi + 0.05 sin 4 varphi
+
+
+def _fourier_closed_form(v):
+    """Theta, Theta', Theta'' of the FOURIER VHC, by hand."""
+    (c1, c2) = FOURIER
+    th = v + c1 * np.sin(2 * v) + c2 * np.sin(4 * v)
+    th1 = 1 + 2 * c1 * np.cos(2 * v) + 4 * c2 * np.cos(4 * v)
+    th2 = -4 * c1 * np.sin(2 * v) - 16 * c2 * np.sin(4 * v)
+    return th, th1, th2
+
+
+def _abg_from_matrices(dyn, v):
+    """alpha, beta, gamma of the module doc from the model's numeric M, C, G on the
+    constraint (``q_dot = Phi'``, i.e. varphi_dot = 1, where C(Phi, Phi') is evaluated)."""
+    th, th1, th2 = _fourier_closed_form(v)
+    x = np.column_stack([th, v, th1, np.ones_like(v)])
+    mass, cor, grav = dyn.mass_matrix(x), dyn.coriolis_matrix(x), dyn.gravity_vector(x)
+    phi_p = np.column_stack([th1, np.ones_like(v)])
+    phi_pp = np.column_stack([th2, np.zeros_like(v)])
+    alpha = np.einsum("nij,nj->ni", mass, phi_p)[:, 1]
+    beta = (np.einsum("nij,nj->ni", cor, phi_p) + np.einsum("nij,nj->ni", mass, phi_pp))[:, 1]
+    return alpha, beta, grav[:, 1]
+
+
+def test_coefficients_are_the_unactuated_row_of_the_model_on_the_constraint(robot):
+    """alpha = B_perp M Phi', beta = B_perp (C(Phi, Phi') Phi' + M Phi''), gamma = B_perp G
+    (the module doc), against the model's own numeric matrices; Theta and its derivatives
+    against the VHC's closed form; varphi, g' and gamma' against the geometry and central
+    differences (step 1e-5: error about 1e-10 of the value)."""
+    vhc = FourierVHC(FOURIER)
+    rd = ReducedDynamics(robot.dynamics, vhc)
+    assert rd.vhc == vhc  # kept: the runs' metadata and the radius study name it
+    assert rd.parameter_values.shape == (0,)  # a fixed VHC has no parameter values
+    geo = robot.geometry
+    v = np.linspace(-1.0, 4.0, 11)
+    c = rd.coefficients(v)
+    alpha, beta, gamma = _abg_from_matrices(robot.dynamics, v)
+    for key, want in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
+        np.testing.assert_allclose(c[key], want, rtol=0, atol=1e-10 * np.max(np.abs(want)))
+    th, th1, th2 = _fourier_closed_form(v)
+    np.testing.assert_allclose(c["Theta"], th, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c["Theta_prime"], th1, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c["Theta_second"], th2, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(rd.theta_of(v), th, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c["varphi"], v, rtol=0, atol=1e-12)
+    phi = geo.phi_from_varphi(v)
+    h = 1e-5
+    np.testing.assert_allclose(c["g_prime"], (geo.g(phi + h) - geo.g(phi - h)) / (2 * h), rtol=1e-8)
+    dgamma = (rd.coefficients(v + h)["gamma"] - rd.coefficients(v - h)["gamma"]) / (2 * h)
+    np.testing.assert_allclose(c["gamma_prime"], dgamma, rtol=0, atol=1e-7 * np.max(np.abs(gamma)))
+    # The simulator's alpha (its singularity check) is the same alpha.
+    p = rd.parameter_values
+    np.testing.assert_allclose(
+        np.asarray(rd.f_alpha(phi.reshape(1, -1), p)).ravel(), alpha, atol=1e-10 * np.max(alpha)
+    )
+    # The VHC error is theta - Theta(varphi): zero on the constraint, the offset off it.
+    xi = np.column_stack([th, phi, th1, np.ones_like(v)])
+    for offset in (0.0, 0.02, -0.03):
+        err = np.asarray(rd.f_vhc_error((xi + np.array([offset, 0.0, 0.0, 0.0])).T, p)).ravel()
+        np.testing.assert_allclose(err, offset, rtol=0, atol=1e-12)
+
+
+def test_feedforward_torque_keeps_the_full_model_on_the_constraint(robot):
+    """Thesis eq. 4.4: the feed-forward torque at a state on the VHC, put into the full
+    model, gives q_dd = Phi' varphi_dd + Phi'' varphi_dot^2 with the reduced dynamics'
+    varphi_dd = -(beta varphi_dot^2 + gamma) / alpha: the constraint's second derivative
+    vanishes. The torque is checked against eq. 4.4 written with the model's numeric M,
+    C, G, and ``feedforward_rhs`` (one function for the closed loop) against the model's
+    acceleration under that torque. ``feedforward_internal`` takes one state ``(4,)``
+    (a scalar torque) or ``(N, 4)``."""
+    rd = ReducedDynamics(robot.dynamics, FourierVHC(FOURIER))
+    dyn = robot.dynamics
+    v = np.linspace(-1.0, 4.0, 7)
+    th, th1, th2 = _fourier_closed_form(v)
+    alpha, beta, gamma = _abg_from_matrices(dyn, v)
+    ff = rd.feedforward_rhs()
+    assert rd.feedforward_rhs() is ff
+    u_all = []
+    for vd in (3.0, -2.5):
+        vdd = -(beta * vd**2 + gamma) / alpha
+        qdd = np.column_stack([th1 * vdd + th2 * vd**2, vdd])
+        x = np.column_stack([th, v, th1 * vd, np.full_like(v, vd)])
+        mass, cor, grav = dyn.mass_matrix(x), dyn.coriolis_matrix(x), dyn.gravity_vector(x)
+        u_ref = (
+            np.einsum("nij,nj->ni", mass, qdd) + np.einsum("nij,nj->ni", cor, x[:, 2:]) + grav
+        )[:, 0]
+        xi = dyn.to_internal(x)
+        scale = np.max(np.abs(u_ref))
+        for k in range(len(v)):
+            u = rd.feedforward_internal(xi[k])
+            assert np.shape(u) == ()
+            assert float(u) == pytest.approx(u_ref[k], abs=1e-9 * scale)
+            np.testing.assert_allclose(dyn.acceleration(x[k], float(u)), qdd[k], rtol=1e-8)
+            xi_dot = np.asarray(ff(xi[k], rd.parameter_values)).ravel()
+            g_prime = float(rd.coefficients_phi(xi[k, 1])["g_prime"])
+            want = [th1[k] * vd, vd / g_prime, *qdd[k]]
+            np.testing.assert_allclose(xi_dot, want, rtol=1e-8, atol=1e-12)
+        u_all.append(rd.feedforward_internal(xi))
+        np.testing.assert_allclose(u_all[-1], u_ref, rtol=0, atol=1e-9 * scale)
+    assert u_all[0].shape == (len(v),)
+
+
+def test_on_constraint_is_the_state_on_the_vhc(reduced):
+    """``(Theta, varphi, Theta' varphi_dot, varphi_dot)`` with the thesis' VHC
+    ``Theta = varphi - c sin 2 varphi`` (c = 0.49) in closed form."""
+    c = reduced.vhc.c
+    for varphi, vd in ((0.3, 4.3), (2.0, -3.0), (-1.2, 0.5)):
+        x = on_constraint(reduced, varphi, vd)
+        want = [
+            varphi - c * math.sin(2 * varphi),
+            varphi,
+            (1 - 2 * c * math.cos(2 * varphi)) * vd,
+            vd,
+        ]
+        np.testing.assert_allclose(x, want, rtol=0, atol=1e-12)
+
+
+def test_a_family_copy_is_the_fixed_vhc_of_its_values(robot):
+    """A two-parameter family (the design's Fourier family, the coefficients as inputs),
+    copied at some values, gives the coefficients and the integral of motion of the
+    fixed VHC with those values; any array of the right size is taken; a wrong count
+    is refused with the count it needs."""
+    from butterfly_robot.planning.design import _family
+
+    p, custom, _, _ = _family("fourier", 2)
+    base = ReducedDynamics(robot.dynamics, custom, parameters=p)
+    fixed = ReducedDynamics(robot.dynamics, FourierVHC(FOURIER))
+    phi = np.linspace(-1.0, 4.0, 9)
+    want = fixed.coefficients_phi(phi)
+    for values in (list(FOURIER), np.array([FOURIER]), np.array(FOURIER).reshape(2, 1)):
+        copy = base.with_parameters(values)
+        got = copy.coefficients_phi(phi)
+        for key in ("alpha", "beta", "gamma", "Theta"):
+            np.testing.assert_allclose(got[key], want[key], rtol=1e-12, atol=1e-15)
+    iom, ref = copy.integral_of_motion(0.4, 5.0), fixed.integral_of_motion(0.4, 5.0)
+    assert iom.psi_period == pytest.approx(ref.psi_period, abs=1e-10)
+    assert iom.f_period == pytest.approx(ref.f_period, rel=1e-9)
+    assert base.quadrature_cache == {}  # the copy integrates its own, not the base's
+    with pytest.raises(ValueError, match=r"must have 2 entries \(one per VHC parameter\), got 3"):
+        base.with_parameters([0.1, 0.2, 0.3])
+
+
+def test_the_quadrature_of_a_start_angle_is_integrated_once_over_one_period(reduced):
+    """``period_quadrature`` integrates over one symmetry period from the start angle and
+    keeps the result: the second call and the integral of motion use the same one."""
+    geo = reduced.dynamics.geometry
+    q = reduced.period_quadrature(0.7)
+    assert reduced.period_quadrature(0.7) is q
+    assert reduced.integral_of_motion(0.7, 5.0)._q is q
+    assert float(geo.g(q.phi0)) == pytest.approx(0.7, abs=1e-12)
+    assert float(geo.g(q.phi_end)) == pytest.approx(0.7 + reduced.period, abs=1e-12)
+
+
+def test_a_vhc_singular_on_a_short_stretch_is_refused_at_once(robot):
+    """Just past c = 0.6553 (this robot) the sine VHC's alpha dips below zero on a
+    stretch of about 0.02 rad around varphi = pi/2, a 150th of the period: the scan of
+    the period finds it and the integral of motion is refused with the fix named,
+    instead of an integration that creeps towards the pole for ever. (A scan of 50
+    points would miss it.)"""
+    rd = ReducedDynamics(robot.dynamics, SineVHC(0.6556))
+    fine = np.linspace(0.0, math.pi, 20_001)
+    alpha = rd.coefficients_phi(fine)["alpha"]
+    stretch = fine[alpha <= 0]
+    assert stretch.size and stretch[-1] - stretch[0] < 0.03  # the premise: short
+    with pytest.raises(VHCError) as err:
+        rd.integral_of_motion(0.0, 5.0)
+    msg = str(err.value)
+    assert "the VHC is singular on this robot" in msg
+    assert re.search(r"reaches -[0-9.e-]+ <= 0 over the period", msg)
+    assert (
+        "choose a VHC with alpha > 0 (`butterfly-robot plan` reports alpha, `analyze-vhc` "
+        "the admissible c of the sine family)" in msg
+    )
+
+
+def test_a_failed_quadrature_is_an_error_not_a_table(robot, monkeypatch):
+    """If the integrator gives up (SciPy's ``success`` False, its numbers finite) or
+    returns non-finite numbers, the integral of motion raises ConvergenceError naming
+    SciPy's message and the likely cause, instead of extending a wrong table."""
+    import butterfly_robot.planning.reduced as reduced_module
+
+    real = reduced_module.solve_ivp
+
+    def failing(*args, **kwargs):
+        sol = real(*args, **kwargs)
+        sol.success, sol.message = False, "Required step size is less than spacing"
+        return sol
+
+    def non_finite(*args, **kwargs):
+        sol = real(*args, **kwargs)
+        sol.y[1, -1] = np.inf
+        return sol
+
+    for fake, words in ((failing, "(Required step size is less than spacing)"), (non_finite, "(")):
+        rd = ReducedDynamics(robot.dynamics, SineVHC(0.3))
+        monkeypatch.setattr(reduced_module, "solve_ivp", fake)
+        with pytest.raises(ConvergenceError) as err:
+            rd.integral_of_motion(0.0, 5.0)
+        assert f"integral of motion quadrature failed {words}" in str(err.value)
+        assert "alpha may vanish on the period (see the feasibility report)" in str(err.value)
+        monkeypatch.setattr(reduced_module, "solve_ivp", real)
