@@ -589,7 +589,10 @@ def test_the_quadrature_of_a_start_angle_is_integrated_once_over_one_period(redu
     """``period_quadrature`` integrates over one symmetry period from the start angle and
     keeps the result: the second call and the integral of motion use the same one."""
     geo = reduced.dynamics.geometry
+    from butterfly_robot.planning.reduced import _StackedDop853
+
     q = reduced.period_quadrature(0.7)
+    assert isinstance(q.table, _StackedDop853)  # DOP853's dense output (module doc)
     assert reduced.period_quadrature(0.7) is q
     assert reduced.integral_of_motion(0.7, 5.0)._q is q
     assert float(geo.g(q.phi0)) == pytest.approx(0.7, abs=1e-12)
