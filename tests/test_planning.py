@@ -440,7 +440,7 @@ def test_coefficients_at_many_points_compiled_equal_the_virtual_machine(monkeypa
             np.testing.assert_array_equal(a[key], b[key])
 
 
-# -- the reduced dynamics against the full model's own matrices ---------------------------
+# -- what the reduced dynamics rest on (docs/testing.md: the mutants these tests kill) ---
 
 FOURIER = (-0.3, 0.05)  # Theta = varphi - 0.3 sin 2 varphi + 0.05 sin 4 varphi
 
