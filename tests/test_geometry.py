@@ -160,3 +160,17 @@ def test_summary_margin_matches_curvature():
     s = geo.summary()
     assert s.cusp_margin == pytest.approx(1 - R / s.concave_radius_min_m, rel=1e-9)
     assert s.ball_centre_radius_min_m < s.ball_centre_radius_max_m
+
+
+def test_every_evaluation_keeps_the_shape_of_its_angles_even_empty():
+    """A scalar, an array of any shape and an empty array of angles give values of that
+    shape (and a trailing 2 for the points): an empty array once failed on a reshape."""
+    geo = Geometry(Butterfly(), R)
+    grid = PHI[:12].reshape(3, 4)
+    for phi in (np.array([]), np.empty((0, 3)), 0.3, grid):
+        shape = np.shape(phi)
+        assert geo.delta(phi).shape == shape
+        assert geo.g(phi).shape == shape
+        assert geo.contour(phi).shape == (*shape, 2)
+    np.testing.assert_array_equal(geo.g(grid), geo.g(grid.ravel()).reshape(3, 4))
+    np.testing.assert_array_equal(geo.contour(grid)[1, 2], geo.contour(grid[1, 2]))

@@ -279,6 +279,10 @@ class Geometry:
     # -- evaluation -----------------------------------------------------------------
     def _eval(self, phi: ArrayLike, index: int) -> FloatArray:
         arr = np.asarray(phi, dtype=float)
+        if arr.size == 0:
+            # CasADi takes a 1 x 0 matrix as a scalar: the output's rows from one point.
+            rows = np.asarray(self._f_all(np.zeros((1, 1)))[index]).shape[0]
+            return np.empty(arr.shape if rows == 1 else (*arr.shape, rows))
         flat = arr.reshape(1, -1)
         out = np.asarray(self._f_all(flat)[index])
         if out.shape[0] == 1:
