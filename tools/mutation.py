@@ -21,6 +21,11 @@ selection and ``mutants_dir``) and runs at ``nice`` 10 on one worker unless
 ``--survivors FILE`` writes each of them as a diff;
 ``python tools/mutation.py MODULE --show NAME`` shows one. A run that is interrupted goes on
 where it stopped when started again.
+
+Before any test, mypy checks the mutants as ``.ci/run`` checks the source
+(:data:`TYPE_CHECK`): a mutant it rejects would fail CI, so it counts as caught and its
+tests are not run (``--no-type-check`` runs them anyway). ``--type-check FILE`` runs
+that pass alone and lists what it catches, for a module run without it.
 """
 
 from __future__ import annotations
@@ -112,7 +117,23 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
 DESELECT = ["-m", "not slow", "-p", "no:randomly", "-p", "no:cacheprovider"]
 
 
-def _configure(module: str) -> None:
+# mypy as `.ci/run` runs it, over the mutants folder: a mutant that makes it fail would
+# fail CI, so mutmut counts it "caught by type check" and runs no test for it. The two
+# options only answer mutmut's scaffolding (each mutant is a function of the same name,
+# under `type: ignore` headers), not anything a mutant changes. mutmut recognises mypy
+# by the command's first word being exactly "mypy", so it is looked up on PATH.
+TYPE_CHECK = [
+    "mypy",
+    "src",
+    "--output",
+    "json",
+    "--no-warn-unused-ignores",
+    "--disable-error-code",
+    "no-redef",
+]
+
+
+def _configure(module: str, *, type_check: bool = True) -> None:
     from mutmut import configuration
 
     files, tests = MODULES[module]
@@ -127,7 +148,11 @@ def _configure(module: str) -> None:
             (Path.cwd() / mutants_dir / p).resolve() for p in base.source_paths
         ],
         log_file_path=str(mutants_dir / "mutmut-debug.log"),
+        type_check_command=TYPE_CHECK if type_check else [],
     )
+    # The interpreter's own mypy (the test extra's), whatever PATH the shell has.
+    bin_dir = str(Path(sys.executable).parent)
+    os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
 
 
 def _summary(module: str) -> int:
@@ -135,14 +160,14 @@ def _summary(module: str) -> int:
     from mutmut.stats import status_by_exit_code
     from mutmut.utils.file_utils import walk_mutatable_files
 
-    kinds = ("killed", "timeout", "survived", "no tests", "not checked")
+    kinds = ("killed", "timeout", "typed", "survived", "no tests", "not checked")
     total: Counter[str] = Counter()
     left: list[str] = []
     print(f"{'file':48s} {'mutants':>7s} " + " ".join(f"{k:>11s}" for k in kinds))
     for path in walk_mutatable_files():
         data = SourceFileMutationData(path=path)
         data.load()
-        counts = Counter(status_by_exit_code[v] for v in data.exit_code_by_key.values())
+        counts = Counter(_short(status_by_exit_code[v]) for v in data.exit_code_by_key.values())
         n = sum(counts.values())
         print(f"{path!s:48s} {n:7d} " + " ".join(f"{counts[k]:11d}" for k in kinds))
         total.update(counts)
@@ -153,12 +178,41 @@ def _summary(module: str) -> int:
         ]
     n = sum(total.values())
     done = n - total["not checked"]
-    caught = total["killed"] + total["timeout"]
+    caught = total["killed"] + total["timeout"] + total["typed"]
     rate = caught / done if done else float("nan")
-    print(f"{module}: {n} mutants, {done} checked, {caught} killed or timed out ({rate:.1%})")
+    print(
+        f"{module}: {n} mutants, {done} checked, {caught} killed, timed out or caught by"
+        f" mypy ({rate:.1%})"
+    )
     print(f"counts: {dict(total)}")
     for line in left:
         print("    " + line)
+    return 0
+
+
+def _short(status: str) -> str:
+    return "typed" if status == "caught by type check" else status
+
+
+def _type_check(module: str, out: Path) -> int:
+    """mypy's pass alone over a module whose mutants exist (``--count`` or a run): write
+    ``{mutant: mypy's error}`` for every mutant it catches to ``out`` (a new file), for
+    modules run before the pass was part of every run."""
+    import json
+
+    from mutmut.mutation.file_mutation import filter_mutants_with_type_checker
+
+    if out.exists():
+        print(f"error: {out} exists; --type-check writes a new file only", file=sys.stderr)
+        return 2
+    caught = filter_mutants_with_type_checker()
+    tmp = out.with_name(out.name + ".part")
+    tmp.write_text(
+        json.dumps({k: v.error.error_description for k, v in sorted(caught.items())}, indent=1),
+        encoding="utf-8",
+    )
+    tmp.replace(out)
+    print(f"{len(caught)} mutants caught by mypy, written to {out}")
     return 0
 
 
@@ -178,7 +232,7 @@ def _survivors(module: str, out: Path) -> int:
         data.load()
         for key, code in data.exit_code_by_key.items():
             status = status_by_exit_code[code]
-            if status in ("killed", "timeout", "not checked"):
+            if status in ("killed", "timeout", "not checked", "caught by type check"):
                 continue
             parts.append(f"## {key}: {status}\n\n{get_diff_for_mutant(key, path=path)}\n")
     tmp = out.with_name(out.name + ".part")
@@ -199,6 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--list", action="store_true", help="the modules and their tests")
     parser.add_argument(
+        "--type-check",
+        metavar="FILE",
+        type=Path,
+        help="only mypy's pass: write the mutants it catches to FILE (JSON)",
+    )
+    parser.add_argument(
+        "--no-type-check", action="store_true", help="run every mutant's tests, mypy or not"
+    )
+    parser.add_argument(
         "--workers", type=int, default=1, help="mutants run side by side (default 1)"
     )
     parser.add_argument(
@@ -211,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args.list else 2
 
     survivors = args.survivors.resolve() if args.survivors else None
+    typed = args.type_check.resolve() if args.type_check else None
     os.chdir(ROOT)
     # The mutants must be imported from mutants/MODULE/src, never from a PYTHONPATH.
     os.environ.pop("PYTHONPATH", None)
@@ -219,12 +283,14 @@ def main(argv: list[str] | None = None) -> int:
         os.nice(10)
     except OSError:
         pass
-    _configure(args.module)
+    _configure(args.module, type_check=not args.no_type_check)
 
     if args.summary:
         return _summary(args.module)
     if survivors is not None:
         return _survivors(args.module, survivors)
+    if typed is not None:
+        return _type_check(args.module, typed)
     if args.show:
         from mutmut.__main__ import cli
 
