@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "mutants", nargs="*", default=[], help="mutant names or globs (default: all)"
     )
-    args = parser.parse_args(argv)
+    # Options may come between the module and the mutant names.
+    args = parser.parse_intermixed_args(argv)
     if args.list or args.module is None:
         for name, (files, tests) in MODULES.items():
             print(f"{name:15s} {' '.join(files)}\n{'':15s} tests: {' '.join(tests)}")
