@@ -423,3 +423,138 @@ def test_a_log_beyond_the_size_bound_is_refused_before_it_is_parsed(tmp_path, mo
         read_log(p)
     monkeypatch.setattr(formats, "MAX_LOG_CHARS", 10_000)
     assert len(read_log(p).t) == 29
+
+
+# -- what the capture reader removes and how it classifies ------------------------------
+
+
+def test_control_characters_are_removed_and_counted(tmp_path):
+    # A bell before a line, a NUL and a backspace after its last value: removed, the
+    # line reads; each is counted.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 8)]
+    lines[2] = "\x07" + lines[2]
+    lines[4] = lines[4].replace("\r", "\x00\x08\r")
+    p = tmp_path / "ctl.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001 * k for k in range(1, 8)] and run.malformed == 0
+    assert run.skipped == 0
+    assert run.stripped["control_characters"] == 3
+
+
+def test_a_data_line_whose_t_is_not_first_is_a_sample(tmp_path):
+    # "[tag] key=..., t=..." has `,t=` (spaces around the pairs allowed): a sample.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[2] = "[inf] torque=0.5, t=0.003, theta=0, x=0, y=0\r"
+    lines[3] = "[inf] torque=0.25,t=0.004,theta=0,x=0,y=0\r"
+    p = tmp_path / "order.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001, 0.002, 0.003, 0.004, 0.005]
+    assert run.torque.tolist() == [0.0, 0.0, 0.5, 0.25, 0.0]
+    assert run.skipped == 0 and run.malformed == 0
+
+
+def test_blank_lines_are_counted_and_do_not_separate_recordings(tmp_path):
+    lines = [_line(f"{5 + 0.0011 * k:.6g}", 1.0) for k in range(10)]
+    text = "\n".join([*lines[:4], "", "   ", *lines[4:]]) + "\n"
+    p = tmp_path / "blank.log"
+    p.write_text(text)
+    run = read_log(p)
+    assert len(run.t) == 10 and run.skipped_by_kind["blank"] == 2 and run.skipped == 2
+    # A step back with only blank lines between is no restart: it is refused.
+    back = [*lines[:4], "", lines[1], *lines[5:]]
+    p.write_text("\n".join(back) + "\n")
+    with pytest.raises(LogError, match=r"line 6: time goes from 5\.0033 to 5\.0011 s"):
+        read_log(p)
+
+
+def test_samples_of_a_line_with_several_segments_stay_in_file_order(tmp_path):
+    # Two samples on one line (a CR between them) among lines of one sample each,
+    # across 10 s (where the printed text of the times no longer sorts as they do),
+    # and a message after them that is counted.
+    stamps = [f"{9.9962 + 0.0011 * k:.6g}" for k in range(6)]  # 9.9962 ... 10.0017
+    lines = [_line(s, 1.0) for s in stamps]
+    lines[3:5] = [lines[3] + lines[4]]  # "t=9.9995...\rt=10.0006...\r"
+    lines.append("[wrn] camera frame late\r")
+    p = tmp_path / "segments.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [float(s) for s in stamps]
+    assert run.line.tolist() == [1, 2, 3, 4, 4, 5]
+    assert run.skipped_by_kind == {"blank": 0, "terminal": 0, "message": 1, "other": 0}
+
+
+# -- python -m butterfly_robot.logs ----------------------------------------------------
+
+
+def _cli_logs(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A refused log, a capture of two recordings and a log with a printed tie."""
+    bad = tmp_path / "empty.csv"
+    bad.write_text("")
+    two = _two_runs(tmp_path, ["[inf] stopped\r", PROMPT + "./overturn.sh\r", *HEADER[-2:]])
+    stamps = [f"{0.001 * k:.3f}" for k in range(1, 40)]
+    stamps.insert(20, stamps[19])
+    tie = tmp_path / "tie.log"
+    tie.write_text("\n".join(_line(s, -0.5 + 0.01 * k) for k, s in enumerate(stamps)) + "\n")
+    return bad, two, tie
+
+
+def test_the_logs_command_prints_a_line_per_log_and_refuses_a_bad_one(tmp_path, capsys):
+    from butterfly_robot.logs.__main__ import main
+
+    bad, two, tie = _cli_logs(tmp_path)
+    assert main([str(two), str(tie)]) == 0
+    capsys.readouterr()
+    # The refused log first: the others are still read, the exit code is 2.
+    assert main([str(bad), str(two), str(tie)]) == 2
+    out, err = capsys.readouterr()
+    assert err.startswith(f"error: {bad}") and "empty" in err and err.count("\n") == 1
+    shift = read_log(tie).max_time_shift  # inside half the printed unit of 1 ms
+    assert 0 < shift <= 0.5e-3
+    # The second recording (50 samples, 5 to 5.0539 s, 1.1 ms apart) is read; the
+    # capture's header, the stop message and the restart's prompt are skipped.
+    assert out.splitlines() == [
+        f"{two}: 50 samples, median period 1.100 ms, t 5 to 5.0539 s, 0 camera frames, "
+        "0 re-timed (at most 0 ms), skipped 13 (terminal 4, message 5, other 4), "
+        "malformed 0, run 2 of 2",
+        f"{tie}: 40 samples, median period 1.000 ms, t 0.001 to 0.039 s, 0 camera frames, "
+        f"2 re-timed (at most {shift * 1e3:.3g} ms), skipped 0 (none), malformed 0",
+    ]
+
+
+def test_the_logs_command_prints_the_summaries_as_json(tmp_path, capsys):
+    import json
+
+    from butterfly_robot.logs.__main__ import main
+
+    _, two, tie = _cli_logs(tmp_path)
+    assert main(["--json", str(two), str(tie)]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    data = json.loads(out)
+    assert out == json.dumps(data, indent=2) + "\n"  # indented as the CLI's --json
+    a, b = data["logs"]
+    assert a["source"] == str(two) and a["samples"] == 50 and a["run"] == 2
+    assert b["source"] == str(tie) and b["samples"] == 40 and b["retimed_samples"] == 2
+    assert a["median_period_s"] == pytest.approx(1.1e-3, rel=1e-9)
+    assert b["median_period_s"] == pytest.approx(1e-3, rel=1e-9)
+    assert a["theta_range_rad"] == [20.0, 20.049]  # printed as 20 ... 20.049
+    assert b["theta_range_rad"] == [-0.5, -0.11]  # printed with %g
+
+
+def test_the_logs_command_has_a_usage_and_a_help(capsys):
+    from butterfly_robot.logs.__main__ import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: python -m butterfly_robot.logs [-h] [--json] FILE [FILE ...]\n")
+    assert "what the reader makes of each log" in " ".join(out.split())  # the module doc
+    # Each argument is listed with a help text after it.
+    assert re.search(r"^ +FILE +\S", out, re.MULTILINE)
+    assert re.search(r"^ +--json +\S", out, re.MULTILINE)
+    with pytest.raises(SystemExit) as exit_:
+        main([])  # at least one log
+    assert exit_.value.code == 2
