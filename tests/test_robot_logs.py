@@ -558,3 +558,105 @@ def test_the_logs_command_has_a_usage_and_a_help(capsys):
     with pytest.raises(SystemExit) as exit_:
         main([])  # at least one log
     assert exit_.value.code == 2
+
+
+def test_a_line_read_on_its_own_keeps_its_printed_time(tmp_path):
+    # Two lines of five pairs in different layouts: the second is read on its own;
+    # its time, two printed units back, is refused and named as printed.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[2] = "[inf] torque=0.5, t=0.003, theta=0, x=0, y=0\r"
+    lines[3] = "[inf] torque=0.25,t=0.001,theta=0,x=0,y=0\r"
+    p = tmp_path / "back.log"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"line 4: time goes from 0\.003 to 0\.001 s"):
+        read_log(p)
+
+
+# -- the printed resolution of time stamps (docs/logs.md) ------------------------------
+
+
+def test_the_unit_of_a_printed_number_is_its_last_digit():
+    from butterfly_robot.logs.timing import printed_unit
+
+    cases = {
+        "10.0181": 1e-4,
+        "10.018": 1e-3,
+        "5": 1.0,
+        " 12 ": 1.0,
+        "1.5e-05": 1e-6,
+        "1.5E-05": 1e-6,
+        "2e3": 1e3,
+        "-0.25": 1e-2,
+    }
+    for text, unit in cases.items():
+        assert printed_unit(text) == pytest.approx(unit, rel=1e-12), text
+
+
+def _dotted(n: int, first: float = 1.0) -> list[str]:
+    """``n`` increasing stamps with a decimal point, none ending in 0 after it."""
+    return [f"{first + k:.0f}.5" for k in range(n)]
+
+
+def test_a_g_style_log_is_told_from_at_least_twenty_stamps_without_a_trailing_zero():
+    from butterfly_robot.logs.timing import Resolution
+
+    # At least 20 stamps with a point and none ending in 0 after it: %g, with the
+    # digits of the stamp that shows most ("10.5": 3).
+    assert Resolution.from_texts(_dotted(20)).significant == 3
+    assert Resolution.from_texts(_dotted(19)).significant is None  # too few to tell
+    # One stamp ending in 0 anywhere (not only the last one): fixed decimals.
+    stamps = _dotted(30)
+    stamps[10] = "11.50"
+    assert Resolution.from_texts(stamps).significant is None
+    # An exponent, either case: not a %g log of plain decimals.
+    for e in ("e", "E"):
+        assert Resolution.from_texts([f"{k}.5{e}-05" for k in range(1, 31)]).significant is None
+    # Leading zeros and the sign are no significant digits: "-0.01234" shows 4, and a
+    # shorter stamp can show more ("1.2345": 5), even after one of its own length
+    # with fewer ("0.1234": 4).
+    cases = [(["-0.01234", "1.2345"], 5), (["0.1234", "1.2345"], 5), (["-0.0012", "-0.0013"], 3)]
+    for extra, significant in cases:
+        assert Resolution.from_texts([*_dotted(25), *extra]).significant == significant, extra
+
+
+def test_the_unit_of_a_g_style_stamp_is_its_last_significant_digit():
+    from butterfly_robot.logs.timing import Resolution
+
+    res = Resolution(6)
+    # 6 significant digits: "10.018" is 10.0180 (unit 1e-4), "5" is 5.00000 (1e-5),
+    # "0.0011" is 0.00110000 (1e-8).
+    for text, unit in {"10.018": 1e-4, "5": 1e-5, "0.0011": 1e-8, "123.456": 1e-3}.items():
+        assert res.unit(text) == pytest.approx(unit, rel=1e-12), text
+    assert Resolution(None).unit("10.018") == pytest.approx(1e-3, rel=1e-12)
+
+
+def test_describe_log_says_what_the_reader_left_out():
+    summary = {
+        "source": "run.log",
+        "samples": 50,
+        "runs_in_log": 2,
+        "run": 2,
+        "runs": ["1: lines 1-30", "2: lines 31-80"],
+        "skipped_lines": 3,
+        "skipped_by_kind": {"blank": 0, "terminal": 1, "message": 2, "other": 0},
+        "malformed_lines": 7,
+        "malformed_line_numbers": [3, 5, 8, 13, 21, 34, 55],
+        "retimed_samples": 2,
+        "max_time_shift_s": 0.00025,
+        "time_stamps": "the rule",
+    }
+    assert describe_log(summary) == [
+        "run.log: 2 recordings in the log; read run 2 (50 samples): 1: lines 1-30; 2: lines 31-80",
+        "run.log: 3 lines that are not samples skipped (terminal 1, message 2)",
+        "run.log: 7 malformed lines skipped (first: [3, 5, 8, 13, 21])",
+        "run.log: 2 samples re-timed, at most 0.25 ms (the rule)",
+    ]
+    # A clean log, and a CSV whose only skipped lines are comments: nothing to say.
+    clean = {"source": "a.csv", "samples": 9, "runs_in_log": 1, "run": 1}
+    assert describe_log({**clean, "skipped_by_kind": {"blank": 0, "comment": 0}}) == []
+    comments = {**clean, "skipped_lines": 4, "skipped_by_kind": {"blank": 0, "comment": 4}}
+    assert describe_log(comments) == []
+    blank = {**clean, "skipped_lines": 5, "skipped_by_kind": {"blank": 1, "comment": 4}}
+    assert describe_log(blank) == [
+        "a.csv: 5 lines that are not samples skipped (blank 1, comment 4)"
+    ]
