@@ -195,6 +195,8 @@ def test_messages_print_plain_numbers(tmp_path):
         csv + "0,0,,,0\n0.001,0,,,nan\n": "line 3: `torque` is nan, not a number",
         csv + "0,0,-12.1,84.9,0\n0.001,0,,,0\n": "line 2: `camera_x` = -12.1;",
         csv + "0,0,,,0\n0.001,-57.3,,,0\n": "line 3: theta jumps by 57.3 rad",
+        # 3.3 - 0.1 is 3.1999999999999997 in binary: 10 digits, not the float's repr.
+        csv + "0,0.1,,,0\n0.001,3.3,,,0\n": "line 3: theta jumps by 3.2 rad",
     }
     for k, (text, expected) in enumerate(cases.items()):
         p = tmp_path / f"m{k}.csv"
@@ -660,3 +662,30 @@ def test_describe_log_says_what_the_reader_left_out():
     assert describe_log(blank) == [
         "a.csv: 5 lines that are not samples skipped (blank 1, comment 4)"
     ]
+
+
+def test_a_step_back_beyond_the_rounding_across_a_message_is_a_restart(tmp_path):
+    # Fixed decimals (trailing zeros printed): every stamp's unit is 1e-4 s, and two
+    # stamps are told apart beyond their rounding when they differ by one unit or more.
+    first = [f"{5 + 0.0011 * k:.4f}" for k in range(10)]  # 5.0000 ... 5.0099
+    second = ["5.0097", *(f"{5.0108 + 0.0011 * k:.4f}" for k in range(20))]  # 2 units back
+    lines = [*(_line(s, 1.0) for s in first), "[inf] restarted\r", *(_line(s, 2.0) for s in second)]
+    run = read_log(_write_xz(tmp_path / "back.txt.xz", lines))
+    assert len(run.runs) == 2 and len(run.t) == 21 and run.t[0] == 5.0097 and run.retimed == 0
+    # A repeated stamp across a message is within its rounding: re-timed, one recording.
+    second[0] = first[-1]
+    lines = [*(_line(s, 1.0) for s in first), "[inf] late\r", *(_line(s, 2.0) for s in second)]
+    run = read_log(_write_xz(tmp_path / "tie.txt.xz", lines))
+    assert run.runs == () and len(run.t) == 31 and run.retimed == 2
+    assert np.all(np.diff(run.t) > 0)
+
+
+def test_the_pause_that_starts_a_recording_is_counted_in_the_loops_own_periods(tmp_path):
+    # A 50 Hz loop: 100 periods are 2 s, so a 1.5 s gap is no new recording; a 2.5 s one is.
+    for gap, n_runs in ((1.5, 0), (2.5, 2)):
+        stamps = [*(0.02 * k for k in range(30)), *(0.58 + gap + 0.02 * k for k in range(30))]
+        lines = [_line(f"{s:.2f}", 0.0) for s in stamps]
+        p = tmp_path / f"slow{gap}.log"
+        p.write_text("\n".join(lines) + "\n")
+        run = read_log(p)
+        assert len(run.runs) == n_runs and len(run.t) == 60 - n_runs * 15, gap
