@@ -537,7 +537,8 @@ def test_the_logs_command_prints_the_summaries_as_json(tmp_path, capsys):
     data = json.loads(out)
     assert out == json.dumps(data, indent=2) + "\n"  # indented as the CLI's --json
     a, b = data["logs"]
-    assert a["source"] == str(two) and a["samples"] == 50 and a["run"] == 2
+    assert a["source"] == str(two) and a["format"] == "kv"
+    assert a["samples"] == 50 and a["run"] == 2
     assert b["source"] == str(tie) and b["samples"] == 40 and b["retimed_samples"] == 2
     assert a["median_period_s"] == pytest.approx(1.1e-3, rel=1e-9)
     assert b["median_period_s"] == pytest.approx(1e-3, rel=1e-9)
@@ -570,8 +571,9 @@ def test_a_line_read_on_its_own_keeps_its_printed_time(tmp_path):
     lines[3] = "[inf] torque=0.25,t=0.001,theta=0,x=0,y=0\r"
     p = tmp_path / "back.log"
     p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(LogError, match=r"line 4: time goes from 0\.003 to 0\.001 s"):
+    with pytest.raises(LogError, match=r"line 4: time goes from 0\.003 to 0\.001 s") as err:
         read_log(p)
+    assert str(err.value).startswith(str(p))  # the message names the file
 
 
 # -- the printed resolution of time stamps (docs/logs.md) ------------------------------
@@ -689,3 +691,40 @@ def test_the_pause_that_starts_a_recording_is_counted_in_the_loops_own_periods(t
         p.write_text("\n".join(lines) + "\n")
         run = read_log(p)
         assert len(run.runs) == n_runs and len(run.t) == 60 - n_runs * 15, gap
+
+
+def test_the_longest_recording_is_read_and_each_is_described(tmp_path):
+    # The first recording the longer one; a prompt between, with the time going on.
+    first = [_line(f"{5 + 0.0011 * k:.6g}", 10.0) for k in range(40)]
+    second = [_line(f"{5.05 + 0.0011 * k:.6g}", 20.0) for k in range(25)]
+    p = _write_xz(tmp_path / "two.txt.xz", [*first, PROMPT + "./overturn.sh\r", *second])
+    run = read_log(p)
+    assert len(run.t) == 40 and run.run_index == 1 and run.theta[0] == 10.0
+    assert run.runs == (
+        "1: lines 1-40, 40 samples, t 5 to 5.0429 s",
+        "2: lines 42-66, 25 samples, t 5.05 to 5.0764 s",
+    )
+    last = read_log(p, run=2)
+    assert len(last.t) == 25 and last.theta[0] == 20.0 and last.run_index == 2
+
+
+def test_a_new_camera_frame_is_where_x_or_y_changes_and_zero_zero_is_no_ball(tmp_path):
+    xy = [(0.0, 0.08), (0.0, 0.08), (0.01, 0.08), (0.0, 0.0), (0.0, 0.0), (0.01, 0.08)]
+    lines = [_line(f"{0.001 * k:g}", 0.0, x=x, y=y) for k, (x, y) in enumerate(xy, start=1)]
+    p = tmp_path / "frames.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    # A ball on the axis (x = 0) is seen; the loop's "no ball" (0, 0) is no frame.
+    assert run.frames == 3
+    assert np.array_equal(np.isfinite(run.camera_x), [True, False, True, False, False, True])
+    p.write_text("\n".join(lines[:2]) + "\n")  # two samples of one frame
+    assert read_log(p).frames == 1
+
+
+def test_a_malformed_line_stays_malformed_when_the_file_ends_inside_another(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 8)]
+    lines[2] = lines[2].replace("torque=0", "torque=oops")
+    p = tmp_path / "open.log"
+    p.write_text("\n".join(lines))  # no line end after the last line
+    run = read_log(p)
+    assert run.malformed_lines == (3, 7) and len(run.t) == 5
