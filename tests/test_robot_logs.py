@@ -540,6 +540,11 @@ def test_the_logs_command_prints_the_summaries_as_json(tmp_path, capsys):
     assert a["source"] == str(two) and a["format"] == "kv"
     assert a["samples"] == 50 and a["run"] == 2
     assert b["source"] == str(tie) and b["samples"] == 40 and b["retimed_samples"] == 2
+    assert (a["t_start_s"], a["t_end_s"], b["t_start_s"], b["t_end_s"]) == (5, 5.0539, 0.001, 0.039)
+    assert (
+        a["camera_frames"] == 0 and a["malformed_lines"] == 0 and a["malformed_line_numbers"] == []
+    )
+    assert a["stripped"]["carriage_returns"] == lzma.decompress(two.read_bytes()).count(b"\r")
     assert a["median_period_s"] == pytest.approx(1.1e-3, rel=1e-9)
     assert b["median_period_s"] == pytest.approx(1e-3, rel=1e-9)
     assert a["theta_range_rad"] == [20.0, 20.049]  # printed as 20 ... 20.049
@@ -728,3 +733,27 @@ def test_a_malformed_line_stays_malformed_when_the_file_ends_inside_another(tmp_
     p.write_text("\n".join(lines))  # no line end after the last line
     run = read_log(p)
     assert run.malformed_lines == (3, 7) and len(run.t) == 5
+
+
+def test_a_number_with_an_underscore_is_malformed_however_the_line_is_read(tmp_path):
+    # Python's float() reads "1_0" as 10; a log's number has no underscore.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 31)]
+    lines[9] = lines[9].replace("theta=0", "theta=1_0")
+    p = tmp_path / "underscore.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.malformed_lines == (10,) and len(run.t) == 29 and np.all(run.theta == 0)
+
+
+def test_spaces_around_the_equals_sign_and_lines_after_a_malformed_one(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[1] = "[inf] t=0.002,torque=oops,theta=0,x=0,y=0\r"  # malformed, read alone
+    lines[2] = "[inf] t = 0.003 , torque = 0.5 , theta = 0 , x = 0 , y = 0\r"
+    lines[3] = "[inf] t = 0.004 , torque = 0.25 , theta = 0 , x = 0 , y = 0\r"
+    lines.insert(4, "[inf] torque=0.125,t=0.0045,theta=0,x=0,y=0\r")  # another layout
+    p = tmp_path / "spaces.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001, 0.003, 0.004, 0.0045, 0.005]
+    assert run.torque.tolist() == [0.0, 0.5, 0.25, 0.125, 0.0]
+    assert run.malformed_lines == (2,)
