@@ -70,12 +70,9 @@ class LogError(ValueError):
     """A log that cannot be read as a recorded run; the message names the line or column."""
 
 
-def _num(value: object) -> str:
-    """A number for a message: plain digits, never a numpy repr."""
-    try:
-        return f"{float(value):.10g}"  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        return str(value)
+def _num(value: float) -> str:
+    """A number for a message: plain digits (10 significant), never a numpy repr."""
+    return f"{float(value):.10g}"
 
 
 @dataclass(frozen=True, eq=False)
