@@ -195,6 +195,8 @@ def test_messages_print_plain_numbers(tmp_path):
         csv + "0,0,,,0\n0.001,0,,,nan\n": "line 3: `torque` is nan, not a number",
         csv + "0,0,-12.1,84.9,0\n0.001,0,,,0\n": "line 2: `camera_x` = -12.1;",
         csv + "0,0,,,0\n0.001,-57.3,,,0\n": "line 3: theta jumps by 57.3 rad",
+        # 3.3 - 0.1 is 3.1999999999999997 in binary: 10 digits, not the float's repr.
+        csv + "0,0.1,,,0\n0.001,3.3,,,0\n": "line 3: theta jumps by 3.2 rad",
     }
     for k, (text, expected) in enumerate(cases.items()):
         p = tmp_path / f"m{k}.csv"
@@ -423,3 +425,335 @@ def test_a_log_beyond_the_size_bound_is_refused_before_it_is_parsed(tmp_path, mo
         read_log(p)
     monkeypatch.setattr(formats, "MAX_LOG_CHARS", 10_000)
     assert len(read_log(p).t) == 29
+
+
+# -- what the capture reader removes and how it classifies ------------------------------
+
+
+def test_control_characters_are_removed_and_counted(tmp_path):
+    # A bell before a line, a NUL and a backspace after its last value: removed, the
+    # line reads; each is counted.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 8)]
+    lines[2] = "\x07" + lines[2]
+    lines[4] = lines[4].replace("\r", "\x00\x08\r")
+    p = tmp_path / "ctl.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001 * k for k in range(1, 8)] and run.malformed == 0
+    assert run.skipped == 0
+    assert run.stripped["control_characters"] == 3
+
+
+def test_a_data_line_whose_t_is_not_first_is_a_sample(tmp_path):
+    # "[tag] key=..., t=..." has `,t=` (spaces around the pairs allowed): a sample.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[2] = "[inf] torque=0.5, t=0.003, theta=0, x=0, y=0\r"
+    lines[3] = "[inf] torque=0.25,t=0.004,theta=0,x=0,y=0\r"
+    p = tmp_path / "order.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001, 0.002, 0.003, 0.004, 0.005]
+    assert run.torque.tolist() == [0.0, 0.0, 0.5, 0.25, 0.0]
+    assert run.skipped == 0 and run.malformed == 0
+
+
+def test_blank_lines_are_counted_and_do_not_separate_recordings(tmp_path):
+    lines = [_line(f"{5 + 0.0011 * k:.6g}", 1.0) for k in range(10)]
+    text = "\n".join([*lines[:4], "", "   ", *lines[4:]]) + "\n"
+    p = tmp_path / "blank.log"
+    p.write_text(text)
+    run = read_log(p)
+    assert len(run.t) == 10 and run.skipped_by_kind["blank"] == 2 and run.skipped == 2
+    # A step back with only blank lines between is no restart: it is refused.
+    back = [*lines[:4], "", lines[1], *lines[5:]]
+    p.write_text("\n".join(back) + "\n")
+    with pytest.raises(LogError, match=r"line 6: time goes from 5\.0033 to 5\.0011 s"):
+        read_log(p)
+
+
+def test_samples_of_a_line_with_several_segments_stay_in_file_order(tmp_path):
+    # Two samples on one line (a CR between them) among lines of one sample each,
+    # across 10 s (where the printed text of the times no longer sorts as they do),
+    # and a message after them that is counted.
+    stamps = [f"{9.9962 + 0.0011 * k:.6g}" for k in range(6)]  # 9.9962 ... 10.0017
+    lines = [_line(s, 1.0) for s in stamps]
+    lines[3:5] = [lines[3] + lines[4]]  # "t=9.9995...\rt=10.0006...\r"
+    lines.append("[wrn] camera frame late\r")
+    p = tmp_path / "segments.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [float(s) for s in stamps]
+    assert run.line.tolist() == [1, 2, 3, 4, 4, 5]
+    assert run.skipped_by_kind == {"blank": 0, "terminal": 0, "message": 1, "other": 0}
+
+
+# -- python -m butterfly_robot.logs ----------------------------------------------------
+
+
+def _cli_logs(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A refused log, a capture of two recordings and a log with a printed tie."""
+    bad = tmp_path / "empty.csv"
+    bad.write_text("")
+    two = _two_runs(tmp_path, ["[inf] stopped\r", PROMPT + "./overturn.sh\r", *HEADER[-2:]])
+    stamps = [f"{0.001 * k:.3f}" for k in range(1, 40)]
+    stamps.insert(20, stamps[19])
+    tie = tmp_path / "tie.log"
+    tie.write_text("\n".join(_line(s, -0.5 + 0.01 * k) for k, s in enumerate(stamps)) + "\n")
+    return bad, two, tie
+
+
+def test_the_logs_command_prints_a_line_per_log_and_refuses_a_bad_one(tmp_path, capsys):
+    from butterfly_robot.logs.__main__ import main
+
+    bad, two, tie = _cli_logs(tmp_path)
+    assert main([str(two), str(tie)]) == 0
+    capsys.readouterr()
+    # The refused log first: the others are still read, the exit code is 2.
+    assert main([str(bad), str(two), str(tie)]) == 2
+    out, err = capsys.readouterr()
+    assert err.startswith(f"error: {bad}") and "empty" in err and err.count("\n") == 1
+    shift = read_log(tie).max_time_shift  # inside half the printed unit of 1 ms
+    assert 0 < shift <= 0.5e-3
+    # The second recording (50 samples, 5 to 5.0539 s, 1.1 ms apart) is read; the
+    # capture's header, the stop message and the restart's prompt are skipped.
+    assert out.splitlines() == [
+        f"{two}: 50 samples, median period 1.100 ms, t 5 to 5.0539 s, 0 camera frames, "
+        "0 re-timed (at most 0 ms), skipped 13 (terminal 4, message 5, other 4), "
+        "malformed 0, run 2 of 2",
+        f"{tie}: 40 samples, median period 1.000 ms, t 0.001 to 0.039 s, 0 camera frames, "
+        f"2 re-timed (at most {shift * 1e3:.3g} ms), skipped 0 (none), malformed 0",
+    ]
+
+
+def test_the_logs_command_prints_the_summaries_as_json(tmp_path, capsys):
+    import json
+
+    from butterfly_robot.logs.__main__ import main
+
+    _, two, tie = _cli_logs(tmp_path)
+    assert main(["--json", str(two), str(tie)]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    data = json.loads(out)
+    assert out == json.dumps(data, indent=2) + "\n"  # indented as the CLI's --json
+    a, b = data["logs"]
+    assert a["source"] == str(two) and a["format"] == "kv"
+    assert a["samples"] == 50 and a["run"] == 2
+    assert b["source"] == str(tie) and b["samples"] == 40 and b["retimed_samples"] == 2
+    assert (a["t_start_s"], a["t_end_s"], b["t_start_s"], b["t_end_s"]) == (5, 5.0539, 0.001, 0.039)
+    assert (
+        a["camera_frames"] == 0 and a["malformed_lines"] == 0 and a["malformed_line_numbers"] == []
+    )
+    assert a["stripped"]["carriage_returns"] == lzma.decompress(two.read_bytes()).count(b"\r")
+    assert a["median_period_s"] == pytest.approx(1.1e-3, rel=1e-9)
+    assert b["median_period_s"] == pytest.approx(1e-3, rel=1e-9)
+    assert a["theta_range_rad"] == [20.0, 20.049]  # printed as 20 ... 20.049
+    assert b["theta_range_rad"] == [-0.5, -0.11]  # printed with %g
+
+
+def test_the_logs_command_has_a_usage_and_a_help(capsys):
+    from butterfly_robot.logs.__main__ import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: python -m butterfly_robot.logs [-h] [--json] FILE [FILE ...]\n")
+    assert "what the reader makes of each log" in " ".join(out.split())  # the module doc
+    # Each argument is listed with a help text after it.
+    assert re.search(r"^ +FILE +\S", out, re.MULTILINE)
+    assert re.search(r"^ +--json +\S", out, re.MULTILINE)
+    with pytest.raises(SystemExit) as exit_:
+        main([])  # at least one log
+    assert exit_.value.code == 2
+
+
+def test_a_line_read_on_its_own_keeps_its_printed_time(tmp_path):
+    # Two lines of five pairs in different layouts: the second is read on its own;
+    # its time, two printed units back, is refused and named as printed.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[2] = "[inf] torque=0.5, t=0.003, theta=0, x=0, y=0\r"
+    lines[3] = "[inf] torque=0.25,t=0.001,theta=0,x=0,y=0\r"
+    p = tmp_path / "back.log"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"line 4: time goes from 0\.003 to 0\.001 s") as err:
+        read_log(p)
+    assert str(err.value).startswith(str(p))  # the message names the file
+
+
+# -- the printed resolution of time stamps (docs/logs.md) ------------------------------
+
+
+def test_the_unit_of_a_printed_number_is_its_last_digit():
+    from butterfly_robot.logs.timing import printed_unit
+
+    cases = {
+        "10.0181": 1e-4,
+        "10.018": 1e-3,
+        "5": 1.0,
+        " 12 ": 1.0,
+        "1.5e-05": 1e-6,
+        "1.5E-05": 1e-6,
+        "2e3": 1e3,
+        "-0.25": 1e-2,
+    }
+    for text, unit in cases.items():
+        assert printed_unit(text) == pytest.approx(unit, rel=1e-12), text
+
+
+def _dotted(n: int, first: float = 1.0) -> list[str]:
+    """``n`` increasing stamps with a decimal point, none ending in 0 after it."""
+    return [f"{first + k:.0f}.5" for k in range(n)]
+
+
+def test_a_g_style_log_is_told_from_at_least_twenty_stamps_without_a_trailing_zero():
+    from butterfly_robot.logs.timing import Resolution
+
+    # At least 20 stamps with a point and none ending in 0 after it: %g, with the
+    # digits of the stamp that shows most ("10.5": 3).
+    assert Resolution.from_texts(_dotted(20)).significant == 3
+    assert Resolution.from_texts(_dotted(19)).significant is None  # too few to tell
+    # One stamp ending in 0 anywhere (not only the last one): fixed decimals.
+    stamps = _dotted(30)
+    stamps[10] = "11.50"
+    assert Resolution.from_texts(stamps).significant is None
+    # An exponent, either case: not a %g log of plain decimals.
+    for e in ("e", "E"):
+        assert Resolution.from_texts([f"{k}.5{e}-05" for k in range(1, 31)]).significant is None
+    # Leading zeros and the sign are no significant digits: "-0.01234" shows 4, and a
+    # shorter stamp can show more ("1.2345": 5), even after one of its own length
+    # with fewer ("0.1234": 4).
+    cases = [(["-0.01234", "1.2345"], 5), (["0.1234", "1.2345"], 5), (["-0.0012", "-0.0013"], 3)]
+    for extra, significant in cases:
+        assert Resolution.from_texts([*_dotted(25), *extra]).significant == significant, extra
+
+
+def test_the_unit_of_a_g_style_stamp_is_its_last_significant_digit():
+    from butterfly_robot.logs.timing import Resolution
+
+    res = Resolution(6)
+    # 6 significant digits: "10.018" is 10.0180 (unit 1e-4), "5" is 5.00000 (1e-5),
+    # "0.0011" is 0.00110000 (1e-8).
+    for text, unit in {"10.018": 1e-4, "5": 1e-5, "0.0011": 1e-8, "123.456": 1e-3}.items():
+        assert res.unit(text) == pytest.approx(unit, rel=1e-12), text
+    assert Resolution(None).unit("10.018") == pytest.approx(1e-3, rel=1e-12)
+
+
+def test_describe_log_says_what_the_reader_left_out():
+    summary = {
+        "source": "run.log",
+        "samples": 50,
+        "runs_in_log": 2,
+        "run": 2,
+        "runs": ["1: lines 1-30", "2: lines 31-80"],
+        "skipped_lines": 3,
+        "skipped_by_kind": {"blank": 0, "terminal": 1, "message": 2, "other": 0},
+        "malformed_lines": 7,
+        "malformed_line_numbers": [3, 5, 8, 13, 21, 34, 55],
+        "retimed_samples": 2,
+        "max_time_shift_s": 0.00025,
+        "time_stamps": "the rule",
+    }
+    assert describe_log(summary) == [
+        "run.log: 2 recordings in the log; read run 2 (50 samples): 1: lines 1-30; 2: lines 31-80",
+        "run.log: 3 lines that are not samples skipped (terminal 1, message 2)",
+        "run.log: 7 malformed lines skipped (first: [3, 5, 8, 13, 21])",
+        "run.log: 2 samples re-timed, at most 0.25 ms (the rule)",
+    ]
+    # A clean log, and a CSV whose only skipped lines are comments: nothing to say.
+    clean = {"source": "a.csv", "samples": 9, "runs_in_log": 1, "run": 1}
+    assert describe_log({**clean, "skipped_by_kind": {"blank": 0, "comment": 0}}) == []
+    comments = {**clean, "skipped_lines": 4, "skipped_by_kind": {"blank": 0, "comment": 4}}
+    assert describe_log(comments) == []
+    blank = {**clean, "skipped_lines": 5, "skipped_by_kind": {"blank": 1, "comment": 4}}
+    assert describe_log(blank) == [
+        "a.csv: 5 lines that are not samples skipped (blank 1, comment 4)"
+    ]
+
+
+def test_a_step_back_beyond_the_rounding_across_a_message_is_a_restart(tmp_path):
+    # Fixed decimals (trailing zeros printed): every stamp's unit is 1e-4 s, and two
+    # stamps are told apart beyond their rounding when they differ by one unit or more.
+    first = [f"{5 + 0.0011 * k:.4f}" for k in range(10)]  # 5.0000 ... 5.0099
+    second = ["5.0097", *(f"{5.0108 + 0.0011 * k:.4f}" for k in range(20))]  # 2 units back
+    lines = [*(_line(s, 1.0) for s in first), "[inf] restarted\r", *(_line(s, 2.0) for s in second)]
+    run = read_log(_write_xz(tmp_path / "back.txt.xz", lines))
+    assert len(run.runs) == 2 and len(run.t) == 21 and run.t[0] == 5.0097 and run.retimed == 0
+    # A repeated stamp across a message is within its rounding: re-timed, one recording.
+    second[0] = first[-1]
+    lines = [*(_line(s, 1.0) for s in first), "[inf] late\r", *(_line(s, 2.0) for s in second)]
+    run = read_log(_write_xz(tmp_path / "tie.txt.xz", lines))
+    assert run.runs == () and len(run.t) == 31 and run.retimed == 2
+    assert np.all(np.diff(run.t) > 0)
+
+
+def test_the_pause_that_starts_a_recording_is_counted_in_the_loops_own_periods(tmp_path):
+    # A 50 Hz loop: 100 periods are 2 s, so a 1.5 s gap is no new recording; a 2.5 s one is.
+    for gap, n_runs in ((1.5, 0), (2.5, 2)):
+        stamps = [*(0.02 * k for k in range(30)), *(0.58 + gap + 0.02 * k for k in range(30))]
+        lines = [_line(f"{s:.2f}", 0.0) for s in stamps]
+        p = tmp_path / f"slow{gap}.log"
+        p.write_text("\n".join(lines) + "\n")
+        run = read_log(p)
+        assert len(run.runs) == n_runs and len(run.t) == 60 - n_runs * 15, gap
+
+
+def test_the_longest_recording_is_read_and_each_is_described(tmp_path):
+    # The first recording the longer one; a prompt between, with the time going on.
+    first = [_line(f"{5 + 0.0011 * k:.6g}", 10.0) for k in range(40)]
+    second = [_line(f"{5.05 + 0.0011 * k:.6g}", 20.0) for k in range(25)]
+    p = _write_xz(tmp_path / "two.txt.xz", [*first, PROMPT + "./overturn.sh\r", *second])
+    run = read_log(p)
+    assert len(run.t) == 40 and run.run_index == 1 and run.theta[0] == 10.0
+    assert run.runs == (
+        "1: lines 1-40, 40 samples, t 5 to 5.0429 s",
+        "2: lines 42-66, 25 samples, t 5.05 to 5.0764 s",
+    )
+    last = read_log(p, run=2)
+    assert len(last.t) == 25 and last.theta[0] == 20.0 and last.run_index == 2
+
+
+def test_a_new_camera_frame_is_where_x_or_y_changes_and_zero_zero_is_no_ball(tmp_path):
+    xy = [(0.0, 0.08), (0.0, 0.08), (0.01, 0.08), (0.0, 0.0), (0.0, 0.0), (0.01, 0.08)]
+    lines = [_line(f"{0.001 * k:g}", 0.0, x=x, y=y) for k, (x, y) in enumerate(xy, start=1)]
+    p = tmp_path / "frames.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    # A ball on the axis (x = 0) is seen; the loop's "no ball" (0, 0) is no frame.
+    assert run.frames == 3
+    assert np.array_equal(np.isfinite(run.camera_x), [True, False, True, False, False, True])
+    p.write_text("\n".join(lines[:2]) + "\n")  # two samples of one frame
+    assert read_log(p).frames == 1
+
+
+def test_a_malformed_line_stays_malformed_when_the_file_ends_inside_another(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 8)]
+    lines[2] = lines[2].replace("torque=0", "torque=oops")
+    p = tmp_path / "open.log"
+    p.write_text("\n".join(lines))  # no line end after the last line
+    run = read_log(p)
+    assert run.malformed_lines == (3, 7) and len(run.t) == 5
+
+
+def test_a_number_with_an_underscore_is_malformed_however_the_line_is_read(tmp_path):
+    # Python's float() reads "1_0" as 10; a log's number has no underscore.
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 31)]
+    lines[9] = lines[9].replace("theta=0", "theta=1_0")
+    p = tmp_path / "underscore.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.malformed_lines == (10,) and len(run.t) == 29 and np.all(run.theta == 0)
+
+
+def test_spaces_around_the_equals_sign_and_lines_after_a_malformed_one(tmp_path):
+    lines = [_line(f"{0.001 * k:g}", 0.0) for k in range(1, 6)]
+    lines[1] = "[inf] t=0.002,torque=oops,theta=0,x=0,y=0\r"  # malformed, read alone
+    lines[2] = "[inf] t = 0.003 , torque = 0.5 , theta = 0 , x = 0 , y = 0\r"
+    lines[3] = "[inf] t = 0.004 , torque = 0.25 , theta = 0 , x = 0 , y = 0\r"
+    lines.insert(4, "[inf] torque=0.125,t=0.0045,theta=0,x=0,y=0\r")  # another layout
+    p = tmp_path / "spaces.log"
+    p.write_text("\n".join(lines) + "\n")
+    run = read_log(p)
+    assert run.t.tolist() == [0.001, 0.003, 0.004, 0.0045, 0.005]
+    assert run.torque.tolist() == [0.0, 0.5, 0.25, 0.125, 0.0]
+    assert run.malformed_lines == (2,)
