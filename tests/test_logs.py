@@ -155,3 +155,115 @@ def test_cli_simulate_out_then_replay(tmp_path):
         "replay.json",
         "replay.png",
     }
+
+
+# A CSV written by hand: two comments (one indented), two blank lines, two malformed
+# lines, an extra column and the optional ones.
+_HAND_CSV = (
+    "# recorded on the bench\n"  # 1 comment
+    "\n"  # 2 blank
+    "t_s,encoder_counts,theta_rad,camera_t_capture_s,camera_x_m,camera_y_m,torque_Nm,phi\n"
+    "   # an indented comment\n"  # 4 comment
+    "0.000,0,0.0,,,,0.1,0.5\n"  # 5
+    "0.001,1,0.001,,0.01,0.02,0.2,0.6\n"  # 6
+    "0.002,oops,0.002,,,,0.3,0.7\n"  # 7 malformed: not a number
+    "0.002,2,0.002\n"  # 8 malformed: too few fields
+    "\n"  # 9 blank
+    "0.003,3,0.003,0.0025,0.03,0.04,0.3,0.7\n"  # 10
+    "0.010,4,0.004,,,,0.4,0.8\n"  # 11
+)
+
+
+def test_a_hand_written_csv_is_read_field_by_field(tmp_path):
+    p = tmp_path / "hand.csv"
+    p.write_text(_HAND_CSV)
+    run = read_log(p)
+    assert run.kind == "csv" and run.source == str(p)
+    assert run.t.tolist() == [0.0, 0.001, 0.003, 0.010]
+    assert run.line is not None and run.line.tolist() == [5, 6, 10, 11]
+    assert run.line.dtype == np.int64
+    assert run.malformed == 2 and run.malformed_lines == (7, 8)
+    assert run.skipped == 4 and run.skipped_by_kind == {"blank": 2, "comment": 2}
+    assert run.encoder_counts is not None and run.encoder_counts.tolist() == [0, 1, 3, 4]
+    assert run.theta.tolist() == [0.0, 0.001, 0.003, 0.004]
+    assert set(run.extra) == {"phi"} and run.extra["phi"].tolist() == [0.5, 0.6, 0.7, 0.8]
+    cap = run.camera_t_capture
+    assert np.isnan(cap[[0, 1, 3]]).all() and cap[2] == 0.0025
+    s = run.summary()
+    assert s["format"] == "csv" and s["source"] == str(p) and s["samples"] == 4
+    assert s["malformed_lines"] == 2 and s["malformed_line_numbers"] == [7, 8]
+    assert s["skipped_lines"] == 4 and s["camera_frames"] == 2
+    # The longest pause, 3 ms to 10 ms, ends on line 11.
+    assert s["largest_time_step_line"] == 11
+    assert s["largest_time_step_s"] == pytest.approx(0.007, abs=1e-15)
+
+
+def test_a_csv_without_capture_times_has_nan_ones(tmp_path):
+    p = tmp_path / "log.csv"
+    p.write_text("t_s,theta_rad,camera_x_m,camera_y_m,torque_Nm\n0,0,,,0\n0.001,0,,,0\n")
+    run = read_log(p)
+    assert run.camera_t_capture.dtype == np.float64 and np.isnan(run.camera_t_capture).all()
+    assert run.encoder_counts is None and run.extra == {}
+
+
+def test_csv_times_repeated_within_their_rounding_are_retimed(tmp_path):
+    # Printed to the millisecond: 0.001 twice is two ticks inside [0.0005, 0.0015].
+    p = tmp_path / "log.csv"
+    p.write_text(
+        "t_s,theta_rad,camera_x_m,camera_y_m,torque_Nm\n"
+        "0.000,0,,,0\n0.001,0,,,0\n0.001,0,,,0\n0.002,0,,,0\n0.003,0,,,0\n"
+    )
+    run = read_log(p)
+    assert run.retimed >= 1 and np.all(np.diff(run.t) > 0)
+    assert 0 < run.max_time_shift <= 0.0005
+    s = run.summary()
+    assert s["retimed_samples"] == run.retimed and 0 < s["max_time_shift_s"] <= 0.0005
+
+
+_HEAD = "t_s,theta_rad,camera_x_m,camera_y_m,torque_Nm\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        # The header on line 2, after a comment: the messages name that line.
+        (
+            "# bench\nt_s,theta_rad,camera_x_m,camera_y_m\n0,0,,\n0.001,0,,\n",
+            "line 2: the header has no `torque_Nm`",
+        ),
+        (
+            "# bench\nt_s,camera_x_m,camera_y_m,torque_Nm\n0,,,0\n0.001,,,0\n",
+            "line 2: the header needs `theta_rad`",
+        ),
+        (
+            "# bench\nt_s,theta_rad,camera_y_m,torque_Nm\n0,0,,0\n0.001,0,,0\n",
+            "line 2: the header has no `camera_x_m`",
+        ),
+        # A step back the rounding cannot explain names the times as printed.
+        (
+            _HEAD + "0.0000,0,,,0\n0.0020,0,,,0\n0.0010,0,,,0\n",
+            "from 0.0020 to 0.0010 s, a step back that rounding to the printed 0.0001 s",
+        ),
+        (_HEAD + "0,0,,,0\n0.002,0,,,0\n0.001,0,,,0\n", r"it must increase\. If a second"),
+        (_HEAD + "nan,0,,,0\nnan,0,,,0\n", "column `t` has no finite value"),
+        # A median spacing of exactly MAX_SPACING_S (0.5 s) is accepted: only above it.
+        # A theta step of exactly pi is accepted: only above it.
+        (
+            _HEAD + "0,0,,,0\n0.001,0.5,,,0\n0.002,0.6,,,0\n0.003,4.0,,,0\n",
+            "line 5: theta jumps by 3.4 rad",
+        ),
+    ],
+)
+def test_bad_csv_logs_name_the_line_and_the_cause(tmp_path, text, match):
+    p = tmp_path / "log.csv"
+    p.write_text(text)
+    with pytest.raises(LogError, match=match):
+        read_log(p)
+
+
+def test_the_unit_limits_are_strict(tmp_path):
+    # A median step of exactly 0.5 s (0.5 = 2**-1) and a theta step of exactly pi.
+    p = tmp_path / "log.csv"
+    p.write_text(_HEAD + f"0,0,,,0\n0.5,{math.pi!r},,,0\n1.0,{math.pi!r},,,0\n")
+    run = read_log(p)
+    assert np.diff(run.t).tolist() == [0.5, 0.5] and run.theta[1] - run.theta[0] == math.pi
