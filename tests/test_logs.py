@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import gzip
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +13,14 @@ import pytest
 
 from butterfly_robot.config import load_config
 from butterfly_robot.control import stabilizer_from_config
-from butterfly_robot.logs import LogError, read_log, write_csv_log, write_kv_log
+from butterfly_robot.logs import (
+    LogError,
+    RecordedRun,
+    formats,
+    read_log,
+    write_csv_log,
+    write_kv_log,
+)
 from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
 from butterfly_robot.simulation.closed_loop import simulate_closed_loop
@@ -267,3 +277,125 @@ def test_the_unit_limits_are_strict(tmp_path):
     p.write_text(_HEAD + f"0,0,,,0\n0.5,{math.pi!r},,,0\n1.0,{math.pi!r},,,0\n")
     run = read_log(p)
     assert np.diff(run.t).tolist() == [0.5, 0.5] and run.theta[1] - run.theta[0] == math.pi
+
+
+def _bare_run(t, **kw):
+    n = len(t)
+    t = np.asarray(t, dtype=float)
+    nan = np.full(n, math.nan)
+    return RecordedRun(
+        t=t,
+        theta=np.zeros(n),
+        torque=np.zeros(n),
+        camera_x=nan,
+        camera_y=nan,
+        camera_t_capture=nan,
+        **kw,
+    )
+
+
+def test_the_summary_names_the_first_and_last_time_and_the_longest_step():
+    s = _bare_run([0.5, 0.6, 0.8, 0.9]).summary()
+    assert s["t_start_s"] == 0.5 and s["t_end_s"] == 0.9 and s["samples"] == 4
+    assert s["largest_time_step_s"] == pytest.approx(0.2, abs=1e-12)
+    # Two samples have one step; one sample has none (and no error).
+    assert _bare_run([0.0, 0.25]).summary()["largest_time_step_s"] == 0.25
+    one = _bare_run([0.0]).summary()
+    assert one["t_start_s"] == one["t_end_s"] == 0.0 and "largest_time_step_s" not in one
+
+
+def test_arrays_of_other_lengths_are_refused_by_name():
+    with pytest.raises(LogError, match="`theta` has 1 samples, `t` has 2"):
+        RecordedRun(
+            t=np.zeros(2),
+            theta=np.zeros(1),
+            torque=np.zeros(2),
+            camera_x=np.zeros(2),
+            camera_y=np.zeros(2),
+            camera_t_capture=np.zeros(2),
+        )
+    with pytest.raises(LogError, match="`line` has 3 entries, `t` has 2"):
+        _bare_run([0.0, 1.0], line=np.arange(3))
+
+
+def test_what_a_terminal_capture_had_removed_is_in_the_summary(tmp_path):
+    p = tmp_path / "term.log"
+    p.write_text(
+        "\x1b[32m[inf] t=0.000,torque=0,theta=0,x=0,y=0\x1b[0m\n"
+        "[inf] t=0.001,torque=0,theta=0,x=0,y=0\n"
+    )
+    s = read_log(p).summary()
+    assert s["stripped"]["escape_sequences"] == 2
+
+
+def test_bytes_that_are_not_utf8_are_replaced_plain_and_compressed(tmp_path):
+    raw = b"# caf\xe9 \xff\n" + _HEAD.encode() + b"0,0,,,0\n0.001,0,,,0\n"
+    plain = tmp_path / "log.csv"
+    plain.write_bytes(raw)
+    packed = tmp_path / "log.csv.gz"
+    packed.write_bytes(gzip.compress(raw))
+    for p in (plain, packed):
+        assert read_log(p).t.tolist() == [0.0, 0.001]
+
+
+def test_a_log_longer_than_the_limit_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(formats, "MAX_LOG_CHARS", 1000)
+    text = _HEAD + "".join(f"{i / 1000:.3f},0,,,0\n" for i in range(200))
+    p = tmp_path / "log.csv"
+    p.write_text(text[:1000])  # exactly at the limit: read
+    read_log(p)
+    p.write_text(text[:1001])
+    with pytest.raises(LogError, match=r"more than 1,000 characters \(about 10 samples\); split"):
+        read_log(p)
+
+
+def test_a_missing_or_truncated_log_is_named(tmp_path):
+    p = tmp_path / "none.csv"
+    with pytest.raises(
+        LogError,
+        match=rf"cannot read the log {re.escape(repr(str(p)))}: No such file or directory$",
+    ):
+        read_log(p)
+    packed = tmp_path / "log.csv.gz"
+    packed.write_bytes(gzip.compress((_HEAD + "0,0,,,0\n0.001,0,,,0\n").encode())[:-12])
+    with pytest.raises(
+        LogError,
+        match=rf"cannot read the log {re.escape(repr(str(packed)))}: not a complete .gz file",
+    ):
+        read_log(packed)
+
+
+def test_a_csv_log_is_run_1_and_has_no_run_2(tmp_path):
+    p = tmp_path / "log.csv"
+    p.write_text(_HEAD + "0,0,,,0\n0.001,0,,,0\n")
+    assert read_log(p, run=1).run_index == 1
+    with pytest.raises(LogError, match="`run` = 2, but a CSV log holds one recording"):
+        read_log(p, run=2)
+
+
+def test_write_csv_log_writes_every_column_with_empty_fields_for_nan(tmp_path):
+    run = _bare_run([0.0, 0.001])
+    run = dataclasses.replace(
+        run,
+        encoder_counts=np.array([0.0, 3.0]),
+        camera_x=np.array([math.nan, 0.01]),
+        camera_y=np.array([math.nan, 0.02]),
+        camera_t_capture=np.array([math.nan, 0.0005]),
+    )
+    p = write_csv_log(run, tmp_path / "out.csv")
+    text = p.read_bytes().decode()
+    assert "\r" not in text
+    lines = text.split("\n")
+    assert lines[0].split(",") == [
+        "t_s",
+        "encoder_counts",
+        "theta_rad",
+        "camera_t_capture_s",
+        "camera_x_m",
+        "camera_y_m",
+        "torque_Nm",
+    ]
+    assert lines[1].split(",")[3:6] == ["", "", ""]
+    back = read_log(p)
+    assert back.encoder_counts is not None and back.encoder_counts.tolist() == [0.0, 3.0]
+    assert back.camera_t_capture[1] == 0.0005 and np.isnan(back.camera_t_capture[0])
