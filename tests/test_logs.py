@@ -399,3 +399,14 @@ def test_write_csv_log_writes_every_column_with_empty_fields_for_nan(tmp_path):
     back = read_log(p)
     assert back.encoder_counts is not None and back.encoder_counts.tolist() == [0.0, 3.0]
     assert back.camera_t_capture[1] == 0.0005 and np.isnan(back.camera_t_capture[0])
+
+
+def test_a_theta_step_of_exactly_pi_is_not_the_jump_named(tmp_path):
+    # Steps pi (accepted), 0, then 4 rad: the error names the 4 rad step on line 5.
+    p = tmp_path / "log.csv"
+    p.write_text(
+        _HEAD
+        + f"0,0,,,0\n0.001,{math.pi!r},,,0\n0.002,{math.pi!r},,,0\n0.003,{math.pi + 4!r},,,0\n"
+    )
+    with pytest.raises(LogError, match="line 5: theta jumps by 4 rad"):
+        read_log(p)
