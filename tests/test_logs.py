@@ -410,3 +410,20 @@ def test_a_theta_step_of_exactly_pi_is_not_the_jump_named(tmp_path):
     )
     with pytest.raises(LogError, match="line 5: theta jumps by 4 rad"):
         read_log(p)
+
+
+def test_a_quote_left_open_makes_its_line_malformed_not_the_rest(tmp_path):
+    """A CSV field that opens a quote and never closes it: that line is malformed (named
+    by its number), and the lines after it are read as samples; the reader once joined
+    them to the open field and failed with a bare ValueError of ``zip``."""
+    from butterfly_robot.logs import read_log
+
+    head = "t_s,theta_rad,torque_Nm,camera_x_m,camera_y_m\n"
+    rows = [f"{0.001 * k:.3f},{0.01 * k:.3f},0.001,0.010,0.000\n" for k in range(6)]
+    rows[2] = '0.002,"0.02,0.001,0.010,0.000\n'
+    path = tmp_path / "open_quote.csv"
+    path.write_text(head + "".join(rows), encoding="utf-8")
+    run = read_log(path)
+    assert len(run.t) == 5
+    assert 0.003 in np.round(run.t, 6) and 0.002 not in np.round(run.t, 6)
+    assert run.summary()["malformed_line_numbers"] == [4]

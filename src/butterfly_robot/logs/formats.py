@@ -314,9 +314,9 @@ def _read_csv(text: str, where: str, encoder_rad_per_count: float | None) -> Rec
     line_of: list[int] = []
     t_text: list[str] = []
     malformed: list[int] = []
-    for lineno, row in zip(
-        (i for i, _ in body[1:]), csv.reader([ln for _, ln in body[1:]]), strict=True
-    ):
+    for lineno, ln in body[1:]:
+        # Each line on its own: a quote left open must not join the lines after it.
+        row = next(csv.reader([ln]))
         try:
             if len(row) != len(header):
                 raise ValueError
