@@ -757,3 +757,142 @@ def test_spaces_around_the_equals_sign_and_lines_after_a_malformed_one(tmp_path)
     assert run.t.tolist() == [0.001, 0.003, 0.004, 0.0045, 0.005]
     assert run.torque.tolist() == [0.0, 0.5, 0.25, 0.125, 0.0]
     assert run.malformed_lines == (2,)
+
+
+# ---- retime, called directly: closed forms of the module doc's rule ----------------
+# Fixed decimals: each stamp's unit is its last printed digit, so "0.002" lies in
+# [0.0015, 0.0025]; a cluster's k samples go to the fractions 1/(k+1), ..., k/(k+1) of
+# their intervals narrowed by the neighbours that are kept and by the order.
+
+
+def _retime_texts(texts, resolution=None):
+    from butterfly_robot.logs.timing import retime
+
+    return retime(np.array([float(x) for x in texts]), list(texts), resolution)
+
+
+def test_increasing_times_are_returned_as_floats_unchanged():
+    from butterfly_robot.logs.timing import retime
+
+    t = [0, 1, 3]  # integers: the times come back as floats
+    r = retime(t, None)
+    assert r.t.dtype == np.float64 and r.t.tolist() == [0.0, 1.0, 3.0]
+    assert (r.changed, r.clusters, r.max_shift) == (0, 0, 0.0)
+
+
+def test_a_repeat_without_texts_is_refused_at_its_first_repeat():
+    from butterfly_robot.logs.timing import TimeStepError, retime
+
+    with pytest.raises(TimeStepError) as e:
+        retime(np.array([0.0, 1.0, 2.0, 2.0, 1.5, 4.0]), None)
+    assert (e.value.index, e.value.unit) == (3, 0.0)
+
+
+def test_a_tie_is_spread_at_thirds_of_the_rounding_interval():
+    r = _retime_texts(["0.000", "0.002", "0.002", "0.003"])
+    assert r.t == pytest.approx([0.0, 0.0015 + 0.001 / 3, 0.0015 + 0.002 / 3, 0.003], abs=1e-15)
+    assert (r.changed, r.clusters) == (2, 1)
+    assert r.max_shift == pytest.approx(0.001 / 6, abs=1e-15)
+
+
+def test_a_given_resolution_is_used_instead_of_the_digits():
+    from butterfly_robot.logs.timing import Resolution
+
+    # Two significant digits: "0.002" is 0.0020, unit 1e-4, interval [0.00195, 0.00205].
+    r = _retime_texts(["0.000", "0.002", "0.002", "0.003"], Resolution(2))
+    assert r.t[1:3] == pytest.approx([0.00195 + 1e-4 / 3, 0.00195 + 2e-4 / 3], abs=1e-15)
+
+
+def test_the_kept_neighbours_narrow_a_tie():
+    # The neighbours 0.0019 and 0.0021 (unit 1e-4) lie inside the tie's interval.
+    r = _retime_texts(["0.0019", "0.002", "0.002", "0.0021"])
+    assert r.t == pytest.approx(
+        [0.0019, 0.0019 + 0.0002 / 3, 0.0019 + 0.0004 / 3, 0.0021], abs=1e-15
+    )
+    # Only the left one, then only the right one.
+    r = _retime_texts(["0.0019", "0.002", "0.002", "0.003"])
+    assert r.t[1:3] == pytest.approx([0.0019 + 0.0006 / 3, 0.0019 + 0.0012 / 3], abs=1e-15)
+    r = _retime_texts(["0.000", "0.002", "0.002", "0.0021"])
+    assert r.t[1:3] == pytest.approx([0.0015 + 0.0006 / 3, 0.0015 + 0.0012 / 3], abs=1e-15)
+
+
+def test_a_tie_at_either_end_of_the_log_has_no_neighbour_there():
+    r = _retime_texts(["0.002", "0.002", "0.003"])
+    assert r.t == pytest.approx([0.0015 + 0.001 / 3, 0.0015 + 0.002 / 3, 0.003], abs=1e-15)
+    r = _retime_texts(["0.001", "0.002", "0.002"])
+    assert r.t == pytest.approx([0.001, 0.0015 + 0.001 / 3, 0.0015 + 0.002 / 3], abs=1e-15)
+
+
+def test_a_finer_stamp_narrows_the_coarser_one_before_it():
+    # "0.0021" lies in [0.00205, 0.00215], the "0.002" after it in [0.0015, 0.0025]:
+    # in order, the first stays within its own interval, the second above 0.00205.
+    r = _retime_texts(["0.000", "0.0021", "0.002", "0.003"])
+    assert r.t[1:3] == pytest.approx([0.00205 + 0.0001 / 3, 0.00205 + 0.00045 * 2 / 3], abs=1e-15)
+
+
+def test_consecutive_ties_are_one_cluster_and_separated_ties_two():
+    r = _retime_texts(["0.000", "0.002", "0.002", "0.002", "0.004"])
+    assert r.t[1:4] == pytest.approx([0.00175, 0.002, 0.00225], abs=1e-15)
+    assert (r.changed, r.clusters) == (2, 1)  # the middle one stays at 0.002
+    r = _retime_texts(["0.000", "0.002", "0.002", "0.003", "0.003", "0.005"])
+    assert r.t[1:5] == pytest.approx(
+        [0.0015 + 0.001 / 3, 0.0015 + 0.002 / 3, 0.0025 + 0.001 / 3, 0.0025 + 0.002 / 3], abs=1e-15
+    )
+    assert (r.changed, r.clusters) == (4, 2)
+
+
+def _unit(u):
+    return pytest.approx(u, rel=1e-9, abs=0)
+
+
+def _refused(texts):
+    from butterfly_robot.logs.timing import TimeStepError
+
+    with pytest.raises(TimeStepError) as e:
+        _retime_texts(texts)
+    return e.value.index, e.value.unit
+
+
+def test_a_refused_cluster_names_the_step_back_beyond_the_rounding():
+    # A tie, then a step back of two units (beyond the rounding) or of one (the two
+    # intervals just touch): the second step is named, with its sample's unit.
+    assert _refused(["0.010", "0.012", "0.012", "0.010", "0.014"]) == (3, _unit(1e-3))
+    assert _refused(["0.010", "0.012", "0.012", "0.011", "0.014"]) == (3, _unit(1e-3))
+    # The step back beyond the rounding is from a fine stamp to a coarse one: the unit
+    # is the coarse one's.
+    assert _refused(["0.000", "0.0021", "0.0021", "0.001", "0.004"]) == (3, _unit(1e-3))
+    assert _refused(["0.000", "0.002", "0.0021", "0.0021", "0.0019", "0.004"]) == (
+        4,
+        _unit(1e-4),
+    )
+
+
+def test_a_refused_cluster_whose_steps_each_fit_the_rounding_names_its_first():
+    # Each step back fits the rounding, but the kept neighbour 0.0119 leaves no room.
+    assert _refused(["0.0119", "0.012", "0.0116", "0.013"]) == (2, _unit(1e-4))
+    # A tie first, then a step back: the tie is named, with its unit.
+    assert _refused(["0.0119", "0.012", "0.012", "0.0116", "0.013"]) == (2, _unit(1e-3))
+
+
+def test_a_repeat_below_the_float_resolution_is_refused():
+    # Printed with 15 decimals near 1 s, the rounding interval is a few float steps
+    # (2.2e-16 s): twelve samples cannot increase inside it.
+    texts = ["0.000"] + ["1.000000000000001"] * 12 + ["2.000"]
+    assert _refused(texts) == (2, _unit(1e-15))
+
+
+def test_a_refused_cluster_reads_each_step_with_its_own_samples_units():
+    # "0.003" then "0.0025" fits the rounding; "0.0025" then "0.0023" does not (with
+    # the unit of "0.0025", 1e-4, not that of "0.003").
+    assert _refused(["0.000", "0.003", "0.0025", "0.0023", "0.004"]) == (3, _unit(1e-4))
+    # "0.0024" then "0.002" fits (with the unit of "0.002", 1e-3); "0.002" then
+    # "0.0014" does not.
+    assert _refused(["0.000", "0.0024", "0.002", "0.0014", "0.004"]) == (3, _unit(1e-4))
+
+
+def test_a_tie_below_the_float_resolution_is_refused_at_either_place():
+    # Near 2 s a float step is 4.4e-16 s, about the half unit of 15 decimals: two
+    # samples cannot increase inside it, at the start of the log or after a sample.
+    tie = ["2.000000000000001"] * 2
+    assert _refused([*tie, "3.000"]) == (1, _unit(1e-15))
+    assert _refused(["0.000", *tie, "3.000"]) == (2, _unit(1e-15))
