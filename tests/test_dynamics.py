@@ -132,3 +132,115 @@ def test_thesis_coriolis_fails_energy_on_butterfly_but_not_on_circle():
         drift[shape.name] = np.max(np.abs(e - e[0])) / abs(e[0])
     assert drift["butterfly"] > 1e-3
     assert drift["circle"] < 1e-9
+
+
+FORCE_STATES = [
+    [0.3, 0.4, 1.7, -2.5],
+    [-1.1, 2.0, -0.8, 4.0],
+    [2.5, -0.7, 2.2, 1.3],
+]
+
+
+def _rot2(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+@pytest.mark.parametrize("xi", FORCE_STATES)
+def test_constraint_forces_are_newton_on_the_world_path_of_the_ball(robot, xi):
+    """F_n Pi n + F_s Pi tau = m a + m g e_y, with a the second difference in time of
+    Pi(theta) rho(phi) along the model's own accelerations (all terms of a: theta_dd,
+    varphi_dd, theta_dot^2, theta_dot varphi_dot, varphi_dot^2)."""
+    d, geo = robot.dynamics, robot.dynamics.geometry
+    m, grav = d.params.ball.mass, d.params.gravity
+    xi = np.asarray(xi)
+    u = 0.03
+    th, ph, thd, vd = xi
+    thdd, vdd = d.acceleration(d.to_public(xi), u)
+    gp = float(geo.g_prime(ph))
+    e = 1e-5
+    gpp = float(geo.g_prime(ph + e) - geo.g_prime(ph - e)) / (2 * e)
+    phd = vd / gp
+    phdd = (vdd - gpp * phd**2) / gp
+
+    def pos(t):
+        return _rot2(th + thd * t + 0.5 * thdd * t**2) @ geo.ball_centre(
+            ph + phd * t + 0.5 * phdd * t**2
+        )
+
+    h = 1e-3
+    a = (pos(h) - 2 * pos(0.0) + pos(-h)) / h**2
+    total = m * a + np.array([0.0, m * grav])
+    rot = _rot2(th)
+    fn, fs = d.constraint_forces_internal(xi, u)
+    scale = np.linalg.norm(total)
+    assert fn == pytest.approx(rot @ geo.normal(ph) @ total, abs=1e-5 * scale)
+    assert fs == pytest.approx(rot @ geo.tangent(ph) @ total, abs=1e-5 * scale)
+
+
+def test_ball_spin_is_theta_dot_minus_s_prime_varphi_dot_over_r(robot):
+    """omega_b = theta_dot - s' varphi_dot / R (module doc), linear in the speeds."""
+    d, geo = robot.dynamics, robot.dynamics.geometry
+    r = d.params.rolling_radius
+    ph = 0.7
+    for thd, vd in ((0.0, 1.0), (0.0, -3.0), (2.0, 0.5)):
+        x = d.to_public(np.array([0.1, ph, thd, vd]))
+        expected = thd - float(geo.s_prime(ph)) * vd / r
+        assert float(d.ball_spin(x)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_parametric_model_at_a_plants_numbers_is_that_plants_model():
+    """``parametric_dynamics`` at p = (m, J_b, J_f, R) gives the numeric model of those."""
+    import casadi as ca
+
+    from butterfly_robot.model.dynamics import parametric_dynamics
+
+    params = RobotParameters(shape=Circle(0.1))
+    d = Robot(params).dynamics
+    s, p = parametric_dynamics(params.shape, params.gravity)
+    f = ca.Function("f", [s.xi, s.u, p], [s.qdd, s.energy, s.normal_force])
+    p_val = [params.ball.mass, params.ball.inertia, params.frame_inertia, params.rolling_radius]
+    assert len(set(p_val)) == 4  # distinct, so a swapped symbol shows
+    xi = np.array([0.3, 0.4, 1.7, -2.5])
+    qdd, e, fn = (np.asarray(o).ravel() for o in f(xi, 0.02, p_val))
+    want_qdd, want_e, want_fn = d._outputs_internal(xi, 0.02)[:3]
+    np.testing.assert_allclose(qdd, want_qdd, rtol=1e-12)
+    assert float(e[0]) == pytest.approx(float(want_e), rel=1e-12)
+    assert float(fn[0]) == pytest.approx(float(want_fn), rel=1e-12)
+
+
+def test_one_state_gives_unbatched_shapes_and_the_default_torque_is_zero(robot):
+    d = robot.dynamics
+    xs = np.array([[0.3, 0.4, 1.7, -2.5], [-1.1, 2.0, -0.8, 4.0]])
+    x = xs[0]
+    for f, shape in (
+        (d.mass_matrix, (2, 2)),
+        (d.coriolis_matrix, (2, 2)),
+        (d.gravity_vector, (2,)),
+        (d.mass_matrix_derivative, (2, 2)),
+        (d.acceleration, (2,)),
+        (d.state_derivative, (4,)),
+    ):
+        one = f(x)
+        assert one.shape == shape
+        np.testing.assert_array_equal(one, f(xs)[0])
+    np.testing.assert_array_equal(d.acceleration(x), d.acceleration(x, 0.0))
+    np.testing.assert_array_equal(d.state_derivative(x), d.state_derivative(x, 0.0))
+    assert not np.allclose(d.acceleration(x, 1.0), d.acceleration(x, 0.0))
+    assert d.constraint_forces(x) == d.constraint_forces(x, 0.0)
+    xi = d.to_internal(x)
+    assert d.constraint_forces_internal(xi) == d.constraint_forces_internal(xi, 0.0)
+    assert d.constraint_forces(x, 1.0) != d.constraint_forces(x, 0.0)
+
+
+def test_a_state_without_four_entries_is_refused_by_its_name(robot):
+    d = robot.dynamics
+    bad = np.zeros((2, 3))
+    for f, name in (
+        (d.to_internal, "`x`"),
+        (d.to_public, "`xi`"),
+        (d.state_derivative, "`x`"),
+        (d.constraint_forces_internal, "`xi`"),
+    ):
+        with pytest.raises(ValueError, match=f"{name} must have a last axis of length 4"):
+            f(bad)
