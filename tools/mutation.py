@@ -196,36 +196,44 @@ def _short(status: str) -> str:
 
 def _type_check(module: str, out: Path) -> int:
     """mypy's pass alone over a module whose mutants exist (``--count`` or a run): write
-    ``{mutant: mypy's error}`` for every mutant it catches to ``out`` (a new file), for
-    modules run before the pass was part of every run."""
-    import json
-
+    ``{mutant: mypy's error}`` for every mutant it catches to ``out`` (a new file,
+    written whole or not at all), for modules run before the pass was part of every
+    run."""
     from mutmut.mutation.file_mutation import filter_mutants_with_type_checker
 
-    if out.exists():
-        print(f"error: {out} exists; --type-check writes a new file only", file=sys.stderr)
-        return 2
+    from butterfly_robot.io import atomic_write_json
+
     caught = filter_mutants_with_type_checker()
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(
-        json.dumps({k: v.error.error_description for k, v in sorted(caught.items())}, indent=1),
-        encoding="utf-8",
-    )
-    tmp.replace(out)
+    atomic_write_json(out, {k: v.error.error_description for k, v in sorted(caught.items())})
     print(f"{len(caught)} mutants caught by mypy, written to {out}")
     return 0
 
 
+def _new_file(parser: argparse.ArgumentParser, path: Path | None, flag: str) -> Path | None:
+    """``path`` resolved, if the package's rule allows writing it (a new file only);
+    checked before any work. The package is imported only here, for the two listing
+    options: a run must import it from the mutants folder, never from ``src``."""
+    if path is None:
+        return None
+    from butterfly_robot.errors import OutputPathError
+    from butterfly_robot.io import check_new_file
+
+    try:
+        return check_new_file(path, flag).resolve()
+    except OutputPathError as exc:
+        parser.error(str(exc))
+
+
 def _survivors(module: str, out: Path) -> int:
-    """Write the diff of every mutant that was not killed to ``out`` (a new file)."""
+    """Write the diff of every mutant that was not killed to ``out`` (a new file,
+    written whole or not at all)."""
     from mutmut.mutation.data import SourceFileMutationData
     from mutmut.mutation.diff_apply import get_diff_for_mutant
     from mutmut.stats import status_by_exit_code
     from mutmut.utils.file_utils import walk_mutatable_files
 
-    if out.exists():
-        print(f"error: {out} exists; --survivors writes a new file only", file=sys.stderr)
-        return 2
+    from butterfly_robot.io import atomic_write_text
+
     parts: list[str] = []
     for path in walk_mutatable_files():
         data = SourceFileMutationData(path=path)
@@ -235,9 +243,7 @@ def _survivors(module: str, out: Path) -> int:
             if status in ("killed", "timeout", "not checked", "caught by type check"):
                 continue
             parts.append(f"## {key}: {status}\n\n{get_diff_for_mutant(key, path=path)}\n")
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text("\n".join(parts), encoding="utf-8")
-    tmp.replace(out)
+    atomic_write_text(out, "\n".join(parts))
     print(f"{len(parts)} mutants written to {out}")
     return 0
 
@@ -274,8 +280,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:15s} {' '.join(files)}\n{'':15s} tests: {' '.join(tests)}")
         return 0 if args.list else 2
 
-    survivors = args.survivors.resolve() if args.survivors else None
-    typed = args.type_check.resolve() if args.type_check else None
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    survivors = _new_file(parser, args.survivors, "--survivors")
+    typed = _new_file(parser, args.type_check, "--type-check")
     os.chdir(ROOT)
     # The mutants must be imported from mutants/MODULE/src, never from a PYTHONPATH.
     os.environ.pop("PYTHONPATH", None)
@@ -308,8 +316,6 @@ def main(argv: list[str] | None = None) -> int:
 
     from mutmut.__main__ import _run
 
-    if args.workers < 1:
-        parser.error(f"--workers must be at least 1, got {args.workers}")
     _run(args.mutants, max_children=args.workers)
     return _summary(args.module)
 
