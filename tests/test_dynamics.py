@@ -204,7 +204,8 @@ def test_parametric_model_at_a_plants_numbers_is_that_plants_model():
     xi = np.array([0.3, 0.4, 1.7, -2.5])
     qdd, e, fn = (np.asarray(o).ravel() for o in f(xi, 0.02, p_val))
     want_qdd, want_e, want_fn = d._outputs_internal(xi, 0.02)[:3]
-    np.testing.assert_allclose(qdd, want_qdd, rtol=1e-12)
+    # Two CasADi routes (numbers substituted, numbers passed) through a 2 x 2 solve.
+    np.testing.assert_allclose(qdd, want_qdd, rtol=1e-10, atol=1e-12 * np.max(np.abs(want_qdd)))
     assert float(e[0]) == pytest.approx(float(want_e), rel=1e-12)
     assert float(fn[0]) == pytest.approx(float(want_fn), rel=1e-12)
 
