@@ -69,7 +69,6 @@ class SymbolicDynamics:
     coriolis: ca.SX  # 2x2, linear in q_dot
     gravity: ca.SX  # 2x1
     dmass: ca.SX  # dM/dvarphi, 2x2
-    christoffel2: tuple[ca.SX, ca.SX]  # Gamma_k for k = 0, 1 (2x2 each)
     potential: ca.SX
     energy: ca.SX
     qdd: ca.SX  # 2x1 forward dynamics with input u
@@ -166,7 +165,7 @@ def _symbolic_dynamics(
     varphi_dot = ca.SX.sym("varphi_dot")
     u = ca.SX.sym("u")
     q_dot = ca.vertcat(theta_dot, varphi_dot)
-    mass, dmass, gammas, coriolis, gravity, world_pos, potential = eom_terms(
+    mass, dmass, _gammas, coriolis, gravity, world_pos, potential = eom_terms(
         geo, theta, q_dot, m, jb, jf, r, grav
     )
     m11, m12, m22 = mass[0, 0], mass[0, 1], mass[1, 1]
@@ -209,7 +208,6 @@ def _symbolic_dynamics(
         coriolis=coriolis,
         gravity=gravity,
         dmass=dmass,
-        christoffel2=(gammas[0], gammas[1]),
         potential=potential,
         energy=energy,
         qdd=qdd,
