@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -15,9 +16,9 @@ import pytest
 
 from butterfly_robot import RobotConfig
 from butterfly_robot.compiled import compiler
-from butterfly_robot.config import load_config
+from butterfly_robot.config import FRICTION_LIMIT_MAX, load_config
 from butterfly_robot.control import stabilizer_from_config
-from butterfly_robot.control.friction import torque_window
+from butterfly_robot.control.friction import check_friction_limit, clip_to_window, torque_window
 from butterfly_robot.errors import ConfigError
 from butterfly_robot.loop import loop_options
 from butterfly_robot.simulation import on_constraint
@@ -177,3 +178,84 @@ def test_cli_friction_limit_flag(capsys):
     assert statuses == ["slipped", "completed"]
     assert main([*base, "--friction-limit", "-1"]) == 2
     assert "control.friction_limit" in capsys.readouterr().err
+
+
+# -- the window's rules on forces written by hand ----------------------------------------
+# F_n = a_n + b_n u and F_s = a_s + b_s u with chosen numbers (binary fractions, so every
+# product and quotient below is exact): the cases a real state reaches only by
+# coincidence, k = sign b_s - mu b_n = 0 and a window of one torque.
+
+
+def _hand_forces() -> SimpleNamespace:
+    """The two forces of the model (``torque_window``'s fields) with ``xi`` replaced by
+    the four numbers ``ab = (a_n, b_n, a_s, b_s)``."""
+    ab, u = ca.SX.sym("ab", 4), ca.SX.sym("u")
+    return SimpleNamespace(
+        xi=ab, u=u, normal_force=ab[0] + ab[1] * u, friction_force=ab[2] + ab[3] * u
+    )
+
+
+def _hand_window():
+    f = _hand_forces()
+    lo, hi = torque_window(f, MU)
+    window = ca.Function("window", [f.xi], [lo, hi])
+    clip = ca.Function("clip", [f.xi, f.u], [clip_to_window(f.u, lo, hi)])
+    return window, clip
+
+
+def _rolls(ab, u):
+    """``|F_s| <= mu F_n`` at the torques ``u``: the module doc's rule, by hand."""
+    a_n, b_n, a_s, b_s = ab
+    return np.abs(a_s + b_s * u) <= MU * (a_n + b_n * u)
+
+
+@pytest.mark.parametrize(
+    ("ab", "expected"),
+    [
+        # k = 0 on the + side with c = 1/2 > 0 (F_s - mu F_n = -1/2 at every u): that side
+        # holds for every torque and bounds nothing; the - side gives u >= -7/4.
+        ((4.0, 2.0, 1.5, 1.0), (-1.75, np.inf)),
+        # The same on the - side (F_s mirrored): u >= -7/4 from the + side alone.
+        ((4.0, 2.0, -1.5, -1.0), (-1.75, np.inf)),
+        # k = 0 with c = 0 (|F_s| = mu F_n at every u >= -2): holds, the rule is "<=".
+        ((4.0, 2.0, 2.0, 1.0), (-2.0, np.inf)),
+        # k = 1 exactly, c = -1/2 < 0: an ordinary bound, F_n = 1, |1 + u| <= 1/2.
+        ((1.0, 0.0, 1.0, 1.0), (-1.5, -0.5)),
+        # Both sides meet where F_n and F_s vanish together: one torque, u = 1.
+        ((2.0, -2.0, -3.0, 3.0), (1.0, 1.0)),
+    ],
+)
+def test_a_hand_written_window_is_the_torques_that_keep_the_ball_rolling(ab, expected):
+    window, clip = _hand_window()
+    lo, hi = (float(v) for v in window(ab))
+    assert (lo, hi) == expected
+    grid = np.arange(-4.0, 4.0 + 0.125, 0.125)  # exact, and holds every bound above
+    np.testing.assert_array_equal((grid >= lo) & (grid <= hi), _rolls(ab, grid))
+    for u in (-4.0, 0.2, 4.0):  # clipped into the window, the one torque included
+        assert float(clip(ab, u)) == min(max(u, lo), hi)
+
+
+def test_a_side_that_fails_for_every_torque_empties_the_window():
+    """k = 0 on the + side with c = -1 (F_s - mu F_n = 1 at every u): no torque keeps
+    the ball rolling, the window is empty (``u_lo > u_hi``) and the law's torque is left
+    as it is."""
+    window, clip = _hand_window()
+    ab = (4.0, 2.0, 3.0, 1.0)
+    lo, hi = (float(v) for v in window(ab))
+    assert lo > hi
+    assert not np.any(_rolls(ab, np.linspace(-100.0, 100.0, 2001)))
+    for u in (-3.0, 0.0, 0.7):
+        assert float(clip(ab, u)) == u
+
+
+def test_the_friction_limit_is_checked_by_its_name_and_range():
+    """``(0, FRICTION_LIMIT_MAX]``: 0 and below refused, the upper end itself allowed,
+    anything above refused; the ``ValueError`` names ``friction_limit`` (the
+    controller's argument) or ``mu`` (the window's)."""
+    assert check_friction_limit(FRICTION_LIMIT_MAX) == FRICTION_LIMIT_MAX
+    assert check_friction_limit(1e-9) == 1e-9
+    for bad in (0.0, -0.1, FRICTION_LIMIT_MAX * (1 + 1e-12), 50.0):
+        with pytest.raises(ValueError, match="`friction_limit` must be"):
+            check_friction_limit(bad)
+        with pytest.raises(ValueError, match="`mu` must be"):
+            torque_window(_hand_forces(), bad)

@@ -278,3 +278,80 @@ def test_a_ball_five_percent_large_rolling_radius_within_one_percent_and_I_held(
     assert seen[0.0].verdict == "completed_not_held", seen
     assert seen[0.05].last_period_max[2] <= seen[0.05].limits[2], seen
     assert seen[0.0].last_period_max[0] > 3 * seen[0.05].last_period_max[0], seen
+
+
+@pytest.fixture(scope="module")
+def default_robot():
+    """The default robot's parameters and its planned orbit under its fixed sine VHC (no
+    controller: the functions of ``control/radius.py`` take the model and the orbit)."""
+    from butterfly_robot.model.robot import Robot
+    from butterfly_robot.planning.reduced import ReducedDynamics
+
+    cfg = load_config(ROOT / "examples" / "recommended_defaults.toml")
+    dyn = Robot(cfg.params).dynamics
+    return cfg, ReducedDynamics(dyn, cfg.vhc)
+
+
+def test_the_ball_model_at_eps_is_the_model_of_the_ball_that_much_larger(default_robot):
+    """``radius_parameters`` is the docstring's ``(m, J_b (1 + eps)^2, J_f,
+    sqrt(R_b^2 (1 + eps)^2 - r_f^2))``, the numbers of ``RobotParameters.perturbed``, and
+    the ball model there gives that robot's own state derivative and forces (its
+    numeric model, built from those parameters: a second route)."""
+    import casadi as ca
+
+    from butterfly_robot.control.radius import ball_model, radius_parameters
+    from butterfly_robot.model.robot import Robot
+
+    cfg, _ = default_robot
+    params = cfg.params
+    ball = ball_model(params)
+    s = ball.sym
+    f = ca.Function(
+        "on_ball",
+        [s.xi, s.u, ball.eps],
+        [ball.on_ball(s.xi_dot()), ball.on_ball(s.normal_force), ball.on_ball(s.friction_force)],
+    )
+    rng = np.random.default_rng(5)
+    xis = rng.uniform([-0.3, -3.0, -3.0, 2.0], [0.3, 3.0, 3.0, 10.0], size=(3, 4))
+    for eps in (-0.05, 0.04):
+        other = params.perturbed(ball_radius=eps)
+        expected = (
+            other.ball.mass,
+            other.ball.inertia,
+            other.frame_inertia,
+            other.ball.rolling_radius,
+        )
+        r_b = params.ball.radius * (1 + eps)
+        assert expected[1] == pytest.approx(params.ball.inertia * (1 + eps) ** 2, rel=1e-12)
+        assert expected[3] == pytest.approx(np.sqrt(r_b**2 - params.ball.half_gap**2), rel=1e-12)
+        got = np.asarray(radius_parameters(params, ca.DM(eps)), dtype=float).ravel()
+        np.testing.assert_allclose(got, expected, rtol=1e-12)
+        dyn = Robot(other).dynamics
+        for xi, u in zip(xis, (0.0, 0.02, -0.03), strict=True):
+            rate, fn, fs = (np.asarray(v, dtype=float).ravel() for v in f(xi, u, eps))
+            np.testing.assert_allclose(rate, np.asarray(dyn.f_xi_dot(xi, u)).ravel(), rtol=1e-9)
+            fn0, fs0 = dyn.constraint_forces_internal(xi, u)
+            assert fn[0] == pytest.approx(float(fn0), rel=1e-9)
+            assert fs[0] == pytest.approx(float(fs0), rel=1e-9, abs=1e-12)
+
+
+def test_a_vhc_family_at_its_values_gives_the_fixed_vhcs_offset(default_robot):
+    """``nearest_orbit_offset`` of a model under a VHC family copied at some values
+    (``ReducedDynamics(..., parameters=c).with_parameters``) is that of the same VHC
+    written with fixed numbers: the parameters go to the other ball's model too."""
+    import casadi as ca
+
+    from butterfly_robot.planning.reduced import ReducedDynamics
+    from butterfly_robot.planning.vhc import CustomVHC
+
+    cfg, fixed = default_robot
+    c = ca.SX.sym("c")
+    family = ReducedDynamics(
+        fixed.dynamics, CustomVHC(lambda v: v - c * ca.sin(2 * v), name="sine"), parameters=c
+    ).with_parameters([cfg.vhc.c])
+    launch = (cfg.launch.varphi, cfg.launch.varphi_dot)
+    grid = cfg.launch.varphi + np.linspace(0.0, fixed.period, 65)
+    d_fixed = nearest_orbit_offset(fixed, *launch, grid, 0.05)
+    d_family = nearest_orbit_offset(family, *launch, grid, 0.05)
+    assert np.abs(d_fixed).max() > 1e-3 * launch[1] ** 2  # a ball 5 % large is off the orbit
+    np.testing.assert_allclose(d_family, d_fixed, rtol=1e-6, atol=1e-9 * launch[1] ** 2)
