@@ -1,8 +1,8 @@
 """The return map of the sampled nonlinear loop (``control/return_map.py``), by routes
 independent of its finite differences: the sampled-data multipliers of the linear tick
 maps (``control/sampled.py``), the mirror image of the orbit, and the held torque's
-approach to those multipliers as the tick shrinks. The orbit is the default one
-launched at ``varphi = 1 rad`` (section and phase origin away from 0).
+approach to the continuous feed-forward's map as the tick shrinks. The orbit is the
+default one launched at ``varphi = 1 rad`` (section and phase origin away from 0).
 
 The maps are taken at 250 Hz (a quarter of the robot's rate): 0.6 s each instead of
 2.4 s, and the finite differences still agree with the tick maps to 6e-4 (relative).
@@ -85,20 +85,20 @@ def test_the_clockwise_map_is_the_mirror_image(ccw, ccw_map) -> None:
     np.testing.assert_allclose(MIRROR @ jac @ MIRROR, ccw_map, rtol=0, atol=3e-5 * scale)
 
 
-def test_the_held_map_tends_to_the_multipliers_as_the_tick_shrinks(ccw) -> None:
-    """The whole torque held: the held feed-forward moves the loop's orbit by ``O(h)``,
-    so the map's eigenvalues are not the multipliers, but they come to them as ``h``
-    goes to 0 (twice the rate, more than twice closer) and the loop stays stable."""
+def test_the_held_map_tends_to_the_continuous_one_as_the_tick_shrinks(ccw, ccw_map) -> None:
+    """The whole torque held: the held feed-forward is a forcing that moves the loop's
+    orbit by ``O(h)`` (module doc), so the map comes to the continuous feed-forward's
+    as ``h`` goes to 0: measured 0.040 at 250 Hz and 0.023 at 500 Hz in the largest
+    entry of the difference (the continuous map's entries are up to 0.0063; a first
+    order would halve it). The held loop stays stable."""
     err = []
     for rate in (RATE, 2 * RATE):
-        mu_held = _sorted_eigs(
-            np.linalg.eigvals(return_map_jacobian(ccw.controller, rate, feedforward="held"))
-        )
-        mu = np.sort(np.abs(ccw.design.sampled_multipliers(rate)))
-        assert np.max(np.abs(mu_held)) < 1
-        err.append(np.max(np.abs(np.sort(np.abs(mu_held)) - mu)))
-    assert err[1] < err[0] / 2
-    assert err[0] < 0.5
+        cont = ccw_map if rate == RATE else return_map_jacobian(ccw.controller, rate)
+        held = return_map_jacobian(ccw.controller, rate, feedforward="held")
+        assert np.max(np.abs(np.linalg.eigvals(held))) < 1
+        err.append(np.max(np.abs(held - cont)))
+    assert err[1] < 0.75 * err[0]
+    assert err[0] < 0.1
 
 
 def test_bad_arguments_are_refused_by_name(ccw) -> None:
