@@ -94,6 +94,7 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
             "tests/test_sampled.py",
             "tests/test_radius.py",
             "tests/test_friction_window.py",
+            "tests/test_return_map.py",
         ],
     ),
     "reduced": (
