@@ -95,6 +95,8 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
             "tests/test_radius.py",
             "tests/test_friction_window.py",
             "tests/test_return_map.py",
+            "tests/test_observer.py",
+            "tests/test_integrators.py",
         ],
     ),
     "reduced": (
