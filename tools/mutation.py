@@ -97,6 +97,7 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
             "tests/test_return_map.py",
             "tests/test_observer.py",
             "tests/test_integrators.py",
+            "tests/test_controller.py",
         ],
     ),
     "reduced": (
