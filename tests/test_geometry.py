@@ -174,3 +174,130 @@ def test_every_evaluation_keeps_the_shape_of_its_angles_even_empty():
         assert geo.contour(phi).shape == (*shape, 2)
     np.testing.assert_array_equal(geo.g(grid), geo.g(grid.ravel()).reshape(3, 4))
     np.testing.assert_array_equal(geo.contour(grid)[1, 2], geo.contour(grid[1, 2]))
+
+
+# -- closed forms of the butterfly delta = a - b cos(2 phi), by hand (no Geometry) -------
+A, B = 0.1095, 0.0405
+
+
+def _butterfly_closed_form(phi, a=A, b=B, r=R):
+    """delta, delta', L, kappa_f, |rho|, g, g' of the butterfly from the polar-curve formulas."""
+    d = a - b * np.cos(2 * phi)
+    d1 = 2 * b * np.sin(2 * phi)
+    d2 = 4 * b * np.cos(2 * phi)
+    length = np.hypot(d, d1)
+    kappa = (d**2 + 2 * d1**2 - d * d2) / length**3
+    # rho = delta xi + R n, n = (delta xi - delta' e) / L, with xi and e orthonormal.
+    radius = np.hypot(d + r * d / length, r * d1 / length)
+    y, x = r * d1, d * (length + r)
+    dy, dx = r * d2, d1 * (length + r) + d * (d * d1 + d1 * d2) / length
+    g = phi - np.arctan2(y, x)
+    g_prime = 1 - (x * dy - y * dx) / (x**2 + y**2)
+    return d, length, kappa, radius, g, g_prime
+
+
+@pytest.fixture(scope="module")
+def butterfly():
+    return Geometry(Butterfly(A, B), R)
+
+
+def test_s_second_is_the_varphi_derivative_of_s_prime(butterfly):
+    geo = butterfly
+    phi = np.linspace(0.05, 6.2, 37)
+    h = 1e-5
+    fd = (geo.s_prime(phi + h) - geo.s_prime(phi - h)) / (geo.g(phi + h) - geo.g(phi - h))
+    got = geo.s_second(phi)
+    assert got.shape == phi.shape
+    np.testing.assert_allclose(got, fd, rtol=0, atol=1e-7 * np.max(np.abs(fd)))
+    # Any shape of angles; on a circle s' = R_f + R is constant, so s'' = 0.
+    assert geo.s_second(phi[:12].reshape(3, 4)).shape == (3, 4)
+    assert np.shape(geo.s_second(0.7)) == ()
+    assert geo.s_second(0.7) == geo.s_second(np.array([0.7]))[0]
+    np.testing.assert_allclose(Geometry(Circle(0.1), R).s_second(PHI), 0.0, atol=1e-12)
+
+
+def test_assumed_ball_centre_is_the_contour_pushed_out_by_r_along_the_radius(butterfly):
+    # delta_vec + R xi = (delta(varphi) + R) xi(varphi), for angles of any shape.
+    for varphi in (0.4, np.linspace(-3.0, 9.0, 12).reshape(3, 4), [0, 1, 2]):
+        v = np.asarray(varphi, dtype=float)
+        d = A - B * np.cos(2 * v)
+        expected = (d + R)[..., None] * np.stack([np.sin(v), np.cos(v)], axis=-1)
+        got = butterfly.assumed_ball_centre(varphi)
+        assert got.shape == (*v.shape, 2)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
+
+
+def test_assumption_comparison_is_the_closed_form_over_one_revolution(butterfly):
+    n = 64
+    phi = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    _, _, _, radius, g, _ = _butterfly_closed_form(phi)
+    # Both centres lie on the ray of polar angle varphi = g(phi): the assumed one at
+    # delta(varphi) + R, the exact one at |rho(phi)|.
+    expected_dpos = np.abs(A - B * np.cos(2 * g) + R - radius)
+    cmp = butterfly.compare_with_assumption(n)
+    for arr in (cmp.varphi, cmp.angle_difference, cmp.position_difference):
+        assert arr.shape == (n,)
+    np.testing.assert_allclose(cmp.varphi, g, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(cmp.angle_difference, phi - g, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(cmp.position_difference, expected_dpos, rtol=0, atol=1e-15)
+    assert cmp.max_angle_difference_rad == pytest.approx(np.max(np.abs(phi - g)), abs=1e-13)
+    assert cmp.max_position_difference_m == pytest.approx(np.max(expected_dpos), abs=1e-15)
+    # On a circle phi = varphi exactly: no difference at any of the n points.
+    exact = Geometry(Circle(0.1), 0.02).compare_with_assumption(n)
+    assert exact.position_difference.shape == (n,)
+    np.testing.assert_allclose(exact.varphi, phi, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(exact.position_difference, 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("points", [6, 7])
+def test_summary_is_the_closed_form_on_points_angles_over_one_revolution(butterfly, points):
+    phi = np.linspace(0.0, 2 * np.pi, points, endpoint=False)
+    _, _, kappa, radius, g, gp = _butterfly_closed_form(phi)
+    assert np.min(np.abs(kappa)) > 1.0  # every point clearly convex or concave
+    s = butterfly.summary(points)
+    assert s.shape == "butterfly"
+    assert s.rolling_radius_m == R
+    assert s.symmetry_period_rad == pytest.approx(np.pi)
+    assert s.ball_centre_radius_min_m == pytest.approx(np.min(radius), rel=1e-12)
+    assert s.ball_centre_radius_max_m == pytest.approx(np.max(radius), rel=1e-12)
+    assert s.concave_radius_min_m == pytest.approx(np.min(-1 / kappa[kappa < 0]), rel=1e-12)
+    assert s.convex_radius_min_m == pytest.approx(np.min(1 / kappa[kappa > 0]), rel=1e-12)
+    assert s.cusp_margin == pytest.approx(np.min(1 + R * kappa), rel=1e-12)
+    assert s.g_prime_min == pytest.approx(np.min(gp), rel=1e-12)
+    assert s.g_prime_max == pytest.approx(np.max(gp), rel=1e-12)
+    assert s.max_angle_difference_deg == pytest.approx(
+        np.degrees(np.max(np.abs(phi - g))), rel=1e-12
+    )
+
+
+def test_summary_says_none_only_where_its_angles_see_no_convex_or_concave_part():
+    # The two waists (points = 2: phi = 0, pi) are concave, radius (a - b)^2 / (5 b - a).
+    waists = Geometry(Butterfly(A, B), R).summary(points=2)
+    assert waists.convex_radius_min_m is None
+    assert waists.concave_radius_min_m == pytest.approx((A - B) ** 2 / (5 * B - A), rel=1e-12)
+    # A circle of 2 m is convex with radius 2 m, however large.
+    big = Geometry(Circle(2.0), R).summary(points=64)
+    assert big.concave_radius_min_m is None
+    assert big.convex_radius_min_m == pytest.approx(2.0, rel=1e-12)
+    # A waist of radius 12.8 m is concave, however gentle; at a = 5 b it is flat
+    # (kappa_f = (a - 5 b) / (a - b)^2 = 0), not concave.
+    a, b = 0.1, 0.0201
+    gentle = Geometry(Butterfly(a, b), R).summary(points=64)
+    assert gentle.concave_radius_min_m == pytest.approx((a - b) ** 2 / (5 * b - a), rel=1e-9)
+    flat = Geometry(Butterfly(0.1, 0.02), R).summary(points=64)
+    assert flat.concave_radius_min_m is None
+    assert flat.convex_radius_min_m is not None
+
+
+def test_geometry_summary_to_dict_is_its_fields_and_round_trips_through_json(butterfly):
+    import dataclasses
+    import json
+
+    from butterfly_robot.model import GeometrySummary
+
+    s = butterfly.summary(points=16)
+    d = s.to_dict()
+    assert list(d) == [f.name for f in dataclasses.fields(GeometrySummary)]
+    assert all(d[k] == getattr(s, k) for k in d)
+    back = json.loads(json.dumps(d))
+    assert GeometrySummary(**back) == s
