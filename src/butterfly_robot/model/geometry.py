@@ -54,10 +54,6 @@ NEWTON_MAX_ITER = 60
 INVERSE_TABLE_POINTS = 4097
 
 
-def _cross(a: Any, b: Any) -> Any:
-    return a[0] * b[1] - a[1] * b[0]
-
-
 @dataclass(frozen=True)
 class SymbolicGeometry:
     """CasADi expressions of the geometry in the symbol ``phi`` (internal use)."""
