@@ -160,8 +160,10 @@ def test_max_periods_is_the_number_of_periods_integrated_before_giving_up():
         solve_periodic_riccati(
             a_const, b_const, 1.0, q, r, samples=5, initial="zero", max_periods=k - 1
         )
-    with pytest.raises(ConvergenceError, match=r"did not converge in 0 periods.*max_periods"):
-        solve_periodic_riccati(a_const, b_const, 1.0, q, r, samples=5, max_periods=0)
+    # Not a single period to integrate is a bad argument, not a failed computation.
+    for bad in (0, -3, 2.5):
+        with pytest.raises(ValueError, match=r"`max_periods` must be a whole number >= 1"):
+            solve_periodic_riccati(a_const, b_const, 1.0, q, r, samples=5, max_periods=bad)
 
 
 def test_a_positive_semi_definite_q_is_accepted():

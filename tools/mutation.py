@@ -98,6 +98,7 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
             "tests/test_observer.py",
             "tests/test_integrators.py",
             "tests/test_controller.py",
+            "tests/test_riccati.py",
         ],
     ),
     "reduced": (

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
+from butterfly_robot import _checks
 from butterfly_robot.control.transverse import monodromy
 from butterfly_robot.errors import ConvergenceError
 
@@ -100,7 +101,7 @@ def solve_periodic_riccati(
     tol : float
         Convergence criterion on ``P(0)`` between two periods.
     max_periods : int
-        Periods to integrate before giving up.
+        Periods to integrate before giving up, at least 1.
     initial : {"averaged", "zero"}
         ``P(T)`` to start from: the algebraic solution for the period-averaged
         ``A, B`` (fewer periods), or zero.
@@ -111,8 +112,10 @@ def solve_periodic_riccati(
         ``P`` did not converge within ``max_periods`` (the pair may not be
         stabilizable) or became non-finite.
     ValueError
-        Shapes or definiteness of ``q``, ``r`` are wrong.
+        Shapes or definiteness of ``q``, ``r`` are wrong, or ``max_periods`` is not a
+        whole number >= 1.
     """
+    max_periods = _checks.integer("max_periods", max_periods, lo=1, error=ValueError)
     a0 = np.asarray(a_of_t(0.0), dtype=float)
     n = a0.shape[0]
     b0 = _as_b(b_of_t(0.0), n)
