@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from butterfly_robot._checks import real
+from butterfly_robot.config_file import check_document
 from butterfly_robot.errors import ConfigError
 from butterfly_robot.model.bounds import (
     FRAME_INERTIA_MAX,
@@ -196,6 +197,9 @@ def parameters_from_tables(data: dict[str, Any]) -> tuple[RobotParameters, tuple
     ConfigError
         A bad value, shape or key of those tables.
     """
+    # The keys first: a key of no table would otherwise reach `BallParameters` as a
+    # TypeError, or be read past without a word (a `gravity` misspelt).
+    check_document({t: data[t] for t in ("ball", "frame", "environment") if t in data})
     notes: list[str] = []
     b = dict(data.get("ball", {}))
     defaults = BallParameters()
