@@ -301,3 +301,81 @@ def test_geometry_summary_to_dict_is_its_fields_and_round_trips_through_json(but
     assert all(d[k] == getattr(s, k) for k in d)
     back = json.loads(json.dumps(d))
     assert GeometrySummary(**back) == s
+
+
+# ----------------------------------------------------- the butterfly's rules (0 <= b < a)
+
+
+@pytest.mark.parametrize("a", [5e-5, 0.0, -0.1, math.nan, math.inf, 10.5])
+def test_a_butterfly_mean_radius_outside_its_range_is_refused_by_its_name(a):
+    """``a`` is a length of the contour in [1e-4, 10] m (``bounds.LENGTH_MIN/MAX``)."""
+    from butterfly_robot import ConfigError
+
+    # b = 0 so that the rule b < a cannot be the one that refuses a <= 0.
+    with pytest.raises(
+        ConfigError, match=r"^`frame\.a` must be a finite number >= 0\.0001 and <= 10 \(m\), got "
+    ):
+        Butterfly(a, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("shape", "key"),
+    [
+        (lambda: Circle(5e-5), "frame.radius"),
+        (lambda: Ellipse(0.1, 0.0), "frame.semi_axis_y"),
+        (lambda: FourierShape((-0.1, 0.0)), r"frame.coefficients\[0\]"),
+    ],
+)
+def test_a_contour_length_below_the_smallest_is_refused_by_the_argument_s_name(shape, key):
+    from butterfly_robot import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"^`{key}` must be a finite number >= 0\.0001 .* \(m\)"):
+        shape()
+
+
+@pytest.mark.parametrize("b", [-0.01, -1e-300, math.nan, math.inf, -math.inf])
+def test_a_butterfly_modulation_below_zero_or_not_finite_is_refused_by_its_name(b):
+    from butterfly_robot import ConfigError
+
+    with pytest.raises(
+        ConfigError, match=r"^`frame\.b` must be a finite number >= 0 and <= 10 \(m\), got "
+    ):
+        Butterfly(0.1, b)
+
+
+@pytest.mark.parametrize(("a", "b"), [(0.1, 0.1), (0.1, 0.2), (1e-4, 1e-4)])
+def test_a_butterfly_with_b_not_below_a_is_refused_with_the_rule(a, b):
+    """At ``b = a`` the contour ``a - b cos 2 phi`` reaches the axle at phi = 0."""
+    from butterfly_robot import ConfigError
+
+    with pytest.raises(ConfigError) as info:
+        Butterfly(a, b)
+    text = str(info.value)
+    assert text.startswith(f"`frame.b` = {b!r} must be smaller than `frame.a` = {a!r}")
+    assert "delta = a - b cos(2 phi) is not positive" in text
+
+
+def test_a_butterfly_accepts_the_ends_of_its_docstring_s_ranges():
+    """``0 <= b < a`` with ``a`` in [1e-4, 10] m: b = 0 is the circle of radius a."""
+    phi = np.linspace(-np.pi, np.pi, 13)
+    for a in (1e-4, 10.0):
+        shape = Butterfly(a, 0.0)
+        np.testing.assert_array_equal([float(shape.delta(p)) for p in phi], a)
+    # just below b = a: delta(0) = a - b > 0, the smallest radius.
+    near = Butterfly(0.1, math.nextafter(0.1, 0.0))
+    # (exact: b is within a factor 2 of a, so a - b has no rounding)
+    assert float(near.delta(0.0)) == 0.1 - math.nextafter(0.1, 0.0) > 0
+
+
+def test_a_butterfly_keeps_plain_floats_of_numpy_and_integer_inputs():
+    """The validated floats are stored, not the caller's types, so the config writes as JSON."""
+    import json
+
+    from butterfly_robot.model.shapes import shape_from_config
+
+    for a, b in [(np.float32(0.25), np.array(0.125)), (1, 0), (np.int64(2), np.float16(0.5))]:
+        shape = Butterfly(a, b)
+        assert type(shape.a) is float and type(shape.b) is float
+        assert (shape.a, shape.b) == (float(a), float(b))
+        back = shape_from_config(json.loads(json.dumps(shape.to_config())))
+        assert back == shape
