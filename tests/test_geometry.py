@@ -379,3 +379,151 @@ def test_a_butterfly_keeps_plain_floats_of_numpy_and_integer_inputs():
         assert (shape.a, shape.b) == (float(a), float(b))
         back = shape_from_config(json.loads(json.dumps(shape.to_config())))
         assert back == shape
+
+
+# --- invert_g on functions with a known root -------------------------------------------
+# g(phi) = phi + A sin(2 phi) with |2 A| < 1 is increasing (g' >= 1 - 2|A| > 0) and
+# |g - phi| <= |A| < pi/2, the two facts `invert_g` relies on; its root is checked by
+# evaluating g here, not by the code under test.
+
+_A_SIN = 0.45  # g' = 1 + 0.9 cos(2 phi) in [0.1, 1.9]
+_TARGETS = np.array([0.0, 0.3, 1.0, np.pi / 2 + 1.0, 3.0, 4.4, 5.9, math.nextafter(2 * np.pi, 0)])
+
+
+def _sin_g(phi):
+    return phi + _A_SIN * np.sin(2 * phi)
+
+
+def _sin_g_and_slope(phi):
+    phi = np.asarray(phi, dtype=float)
+    return _sin_g(phi), 1 + 2 * _A_SIN * np.cos(2 * phi)
+
+
+def _assert_is_root(phi, target):
+    target = np.asarray(target, dtype=float)
+    assert phi.shape == target.reshape(-1).shape
+    # |g'| <= 1.9 and a few ulp of the root: the residual is at most ~1e-15.
+    np.testing.assert_allclose(_sin_g(phi), target.reshape(-1), rtol=0, atol=5e-15)
+    assert np.all(np.abs(phi - target.reshape(-1)) <= _A_SIN + 1e-12)
+
+
+def test_invert_g_newton_reaches_the_root_from_phi_equal_varphi():
+    from butterfly_robot.model.geometry import invert_g
+
+    _assert_is_root(invert_g(_sin_g_and_slope, _TARGETS, _TARGETS.copy()), _TARGETS)
+    # one target, as a (1,) array, and a start off by a quarter radian
+    one = np.array([2.0])
+    _assert_is_root(invert_g(_sin_g_and_slope, one, one - 0.25), one)
+
+
+def test_invert_g_bisects_where_the_slope_is_not_finite():
+    """NaN slopes make every Newton step NaN: the safeguard's bisection alone finds the
+    root (about 52 halvings of the bracket of width pi, within the 60 iterations)."""
+    from butterfly_robot.model.geometry import invert_g
+
+    def nan_slope(phi):
+        phi = np.asarray(phi, dtype=float)
+        return _sin_g(phi), np.full_like(phi, np.nan)
+
+    _assert_is_root(invert_g(nan_slope, _TARGETS, _TARGETS.copy()), _TARGETS)
+
+
+def test_invert_g_safeguard_catches_newton_steps_that_leave_the_bracket():
+    """From phi = pi/2 (g' = 0.1) a plain Newton step to a target 1 rad away jumps 10 rad
+    out of the bracket ``target -+ pi/2``; the safeguard brings it back."""
+    from butterfly_robot.model.geometry import invert_g
+
+    for target in (np.pi / 2 + 1.0, np.pi / 2 - 1.0, 3 * np.pi / 2 + 1.2, 0.0):
+        t = np.array([target])
+        start = np.array([np.pi / 2 if target < 4 else 3 * np.pi / 2 + 0.0])
+        _assert_is_root(invert_g(_sin_g_and_slope, t, start), t)
+
+    # g = t + arctan(phi - t) (increasing, root t): plain Newton from 1.5 rad away
+    # oscillates outwards (|x_k - t| grows for |x_0 - t| > 1.39); bisected, it converges.
+    def arctan_g(phi, t):
+        phi = np.asarray(phi, dtype=float)
+        return t + np.arctan(phi - t), 1 / (1 + (phi - t) ** 2)
+
+    for target in (1.0, 4.0):
+        for start in (target + 1.5, target - 1.5):
+            got = invert_g(
+                lambda x, t=target: arctan_g(x, t), np.array([target]), np.array([start])
+            )
+            np.testing.assert_allclose(got, [target], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("shift", [1.3, -1.3])
+def test_invert_g_finds_a_root_up_to_a_quarter_turn_from_the_target(shift):
+    """``g = phi + c`` with ``|c| = 1.3 < pi/2``: the root ``target - c`` lies inside the
+    documented bracket ``target -+ pi/2`` but outside ``target -+ pi/3``."""
+    from butterfly_robot.model.geometry import invert_g
+
+    def shifted(phi):
+        phi = np.asarray(phi, dtype=float)
+        return phi + shift, np.ones_like(phi)
+
+    for start in (_TARGETS.copy(), _TARGETS + 1.0):
+        got = invert_g(shifted, _TARGETS, start)
+        np.testing.assert_allclose(got, _TARGETS - shift, rtol=0, atol=1e-14)
+
+
+def test_invert_g_newton_converges_quadratically_from_a_close_start():
+    """The tabled start of ``phi_from_varphi`` is ~1e-6 rad off: Newton (error squared
+    each step) needs three steps and one to see that it has stopped; a start exactly on
+    the root returns it unchanged after one evaluation."""
+    from butterfly_robot.model.geometry import invert_g
+
+    calls = []
+
+    def counted(phi):
+        calls.append(1)
+        return _sin_g_and_slope(phi)
+
+    root = invert_g(_sin_g_and_slope, _TARGETS, _TARGETS.copy())
+    calls.clear()
+    _assert_is_root(invert_g(counted, _TARGETS, root + 1e-6), _TARGETS)
+    assert len(calls) <= 5
+    exact = np.array([0.0, np.pi / 2 + 0.75])  # g(0) = 0 exactly; g(pi/2 + 0.75)
+    target = _sin_g(exact)
+    calls.clear()
+    got = invert_g(counted, target, exact.copy())
+    assert len(calls) <= 2
+    np.testing.assert_allclose(got, exact, rtol=0, atol=4 * np.spacing(exact.max()))
+
+
+def test_invert_g_that_cannot_converge_names_the_frame_check():
+    """``g = 1 + sign(phi - 1) sqrt|phi - 1|`` is increasing but Newton cycles between
+    0.75 and 1.25 (``x - f/f' = 2 - x``), both on the bracket's ends: no convergence, and
+    the error names the check that rules out such frames."""
+    from butterfly_robot import ConvergenceError
+    from butterfly_robot.model.geometry import invert_g
+
+    def cusp(phi):
+        phi = np.asarray(phi, dtype=float)
+        d = phi - 1.0
+        with np.errstate(divide="ignore"):
+            return 1.0 + np.sign(d) * np.sqrt(np.abs(d)), 0.5 / np.sqrt(np.abs(d))
+
+    with pytest.raises(ConvergenceError, match=r"Geometry\.validate\(\)"):
+        invert_g(cusp, np.array([1.0]), np.array([1.25]))
+
+
+@pytest.mark.parametrize("side", [+1, -1])
+def test_invert_g_keeps_a_converged_start_that_sits_on_its_own_bracket_end(side):
+    """``g = 1 + 3 (phi - 1)`` and a target one ulp off 1: at ``phi = 1`` the residual is
+    one ulp, so ``phi = 1`` becomes a bracket end, and the Newton step (a third of an ulp)
+    rounds to zero. 1.0 is the float nearest the root ``1 + (target - 1) / 3``; it is
+    returned at once, not sent to the middle of the bracket."""
+    from butterfly_robot.model.geometry import invert_g
+
+    calls = []
+
+    def steep(phi):
+        calls.append(1)
+        phi = np.asarray(phi, dtype=float)
+        return 1.0 + 3.0 * (phi - 1.0), np.full_like(phi, 3.0)
+
+    target = np.array([math.nextafter(1.0, 1.0 + side)])
+    got = invert_g(steep, target, np.array([1.0]))
+    assert got.tolist() == [1.0]
+    assert len(calls) == 1
