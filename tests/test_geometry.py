@@ -527,3 +527,109 @@ def test_invert_g_keeps_a_converged_start_that_sits_on_its_own_bracket_end(side)
     got = invert_g(steep, target, np.array([1.0]))
     assert got.tolist() == [1.0]
     assert len(calls) == 1
+
+
+# -- phi_from_varphi and the (g, g') evaluation behind it ----------------------------
+_PHI_SHAPES = [(), (5,), (2, 3), (3, 1, 2)]
+
+
+@pytest.mark.parametrize("shape", _PHI_SHAPES)
+def test_phi_from_varphi_inverts_g_on_any_shape_over_revolutions_both_ways(butterfly, shape):
+    """``phi_from_varphi(g(phi)) = phi`` for angles from -5 to +4 revolutions in arrays of
+    several shapes and a scalar; the result has the input's shape, and ``varphi + 2 pi k``
+    gives ``phi + 2 pi k`` (``g(phi + 2 pi) = g(phi) + 2 pi``)."""
+    n = math.prod(shape)
+    phi = np.linspace(-31.0, 26.0, n).reshape(shape) if n > 1 else np.array(-17.3)
+    varphi = butterfly.g(phi)
+    back = butterfly.phi_from_varphi(varphi)
+    assert back.shape == shape
+    np.testing.assert_allclose(back, phi, rtol=0, atol=1e-12)
+    for k in (-3, 2):
+        shifted = butterfly.phi_from_varphi(varphi + 2 * np.pi * k)
+        np.testing.assert_allclose(shifted, phi + 2 * np.pi * k, rtol=0, atol=1e-12)
+
+
+def test_phi_from_varphi_of_float32_and_integer_angles_is_that_of_their_float64_values(
+    butterfly,
+):
+    """Single-precision angles (e.g. read from a log) and integers are taken at their
+    exact values: the inverse is to machine precision of double, not of single."""
+    single = np.array([100.0, -75.5, 3.25, 1000.0], dtype=np.float32)
+    got = butterfly.phi_from_varphi(single)
+    assert got.dtype == np.float64
+    np.testing.assert_allclose(butterfly.g(got), single.astype(float), rtol=0, atol=1e-12)
+    ints = [-40, 0, 7, 300]
+    np.testing.assert_allclose(
+        butterfly.g(butterfly.phi_from_varphi(ints)), np.array(ints, float), rtol=0, atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, [0.5, -math.inf], [[1.0], [math.nan]]])
+def test_phi_from_varphi_refuses_an_angle_that_is_not_finite_by_its_name(butterfly, bad):
+    with pytest.raises(ValueError, match=r"^`varphi` must be finite$"):
+        butterfly.phi_from_varphi(bad)
+
+
+def test_phi_from_varphi_needs_a_few_newton_steps_on_any_revolution(butterfly, monkeypatch):
+    """The whole turns are split off first, so every target is in ``[0, 2 pi)`` where the
+    tabled start is ~1e-6 rad off: a handful of evaluations of ``(g, g')`` however many
+    revolutions away the angles are (as for one revolution)."""
+    calls = []
+    real = butterfly._g_and_slope
+
+    def counted(x):
+        calls.append(1)
+        return real(x)
+
+    monkeypatch.setattr(butterfly, "_g_and_slope", counted)
+    for varphi in (np.array([0.3, 2.0, 5.9]), np.array([-60.0, -33.3, 41.0, 95.0, 400.0])):
+        calls.clear()
+        back = butterfly.phi_from_varphi(varphi)
+        np.testing.assert_allclose(butterfly.g(back), varphi, rtol=0, atol=1e-12)
+        assert len(calls) <= 5
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 127, 128, 300])
+def test_g_and_slope_is_g_and_g_prime_at_the_points(butterfly, n):
+    """``(g, g')`` at ``n`` points, one value each in order, below and above the point-map
+    size: ``g`` and ``g_prime`` of the geometry, and ``g'`` the central difference of
+    ``g``."""
+    x = np.linspace(-7.0, 9.0, n) + 0.01
+    gv, gp = butterfly._g_and_slope(x)
+    assert np.shape(gv) == (n,) and np.shape(gp) == (n,)
+    np.testing.assert_allclose(gv, butterfly.g(x), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(gp, butterfly.g_prime(x), rtol=1e-13, atol=0)
+    h = 1e-5
+    fd = (butterfly.g(x + h) - butterfly.g(x - h)) / (2 * h)
+    np.testing.assert_allclose(gp, fd, rtol=0, atol=1e-8)
+
+
+def test_g_and_slope_takes_the_point_map_from_point_map_min_points_on(butterfly, monkeypatch):
+    """The docstring's route: ``POINT_MAP_MIN`` points or more through the compiled point
+    map (same numbers as the virtual machine), fewer through the virtual machine."""
+    from butterfly_robot import compiled
+
+    if compiled.compiler() is None or compiled.point_map(butterfly._f_g) is None:
+        pytest.skip("needs a C compiler")
+    real = compiled.point_map
+    mapped_sizes = []
+
+    def spy(fn):
+        pm = real(fn)
+
+        def call(points, *fixed):
+            mapped_sizes.append(np.size(points))
+            return pm(points, *fixed)
+
+        return call
+
+    monkeypatch.setattr(compiled, "point_map", spy)
+    n_min = compiled.POINT_MAP_MIN
+    for n, expected in ((n_min - 1, []), (n_min, [n_min]), (3 * n_min, [3 * n_min])):
+        mapped_sizes.clear()
+        x = np.linspace(0.0, 6.0, n)
+        gv, gp = butterfly._g_and_slope(x)
+        assert mapped_sizes == expected
+        vm = butterfly._f_g(x.reshape(1, -1))
+        np.testing.assert_array_equal(gv, np.asarray(vm[0]).reshape(-1))
+        np.testing.assert_array_equal(gp, np.asarray(vm[1]).reshape(-1))
