@@ -114,6 +114,7 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
             "tests/test_contact_forces.py",
             "tests/test_reference_model.py",
             "tests/test_shapes.py",
+            "tests/test_parameters.py",
         ],
     ),
 }
